@@ -27,6 +27,7 @@
 //! Both produce the same numbers as the per-demon reference up to rounding
 //! (`tests/horde_matches_reference.rs`).
 
+use super::columns::Columns;
 use super::kernels;
 use crate::error::Result;
 use crate::learn::{Learner, StepSize, Trace};
@@ -204,7 +205,7 @@ pub(crate) struct Block {
     pub ids: Vec<usize>,
     len: usize,
     /// U (deferred) or W (direct), `features * len`, feature-major.
-    w: Vec<f32>,
+    w: Columns,
     /// Cached prediction W_t . x_t.
     pub v: Vec<f64>,
     /// w_{t-1} . x_t (true online).
@@ -214,7 +215,7 @@ pub(crate) struct Block {
     alpha: Vec<f64>,
     per_active: Vec<bool>,
     /// GTD(lambda) only: secondary weights H (feature-major like w), h . x_t, beta.
-    h: Vec<f32>,
+    h: Columns,
     g: Vec<f64>,
     beta: Vec<StepSize>,
     gtd: GtdScratch,
@@ -698,17 +699,13 @@ impl Block {
     fn new(members: Vec<Member>, features: usize, gtd: bool) -> Self {
         let len = members.len();
         let mut block = Block {
-            h: if gtd {
-                vec![0.0; features * len]
-            } else {
-                Vec::new()
-            },
+            h: Columns::zeroed(if gtd { features * len } else { 0 }),
             g: vec![0.0; len],
             beta: members.iter().map(|m| m.secondary_step_size).collect(),
             gtd: GtdScratch::new(if gtd { len } else { 0 }),
             ids: Vec::with_capacity(len),
             len,
-            w: vec![0.0; features * len],
+            w: Columns::zeroed(features * len),
             v: vec![0.0; len],
             v_old: vec![0.0; len],
             s: vec![0.0; len],
@@ -763,11 +760,11 @@ impl Block {
 
     fn export(&self) -> BlockState {
         BlockState {
-            w: self.w.clone(),
+            w: self.w.to_vec(),
             v: self.v.clone(),
             v_old: self.v_old.clone(),
             s: self.s.clone(),
-            h: self.h.clone(),
+            h: self.h.to_vec(),
             g: self.g.clone(),
             delta_mean: self.delta_mean.clone(),
             delta_sq: self.delta_sq.clone(),

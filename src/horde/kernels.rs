@@ -11,12 +11,44 @@
 /// Adds columns in f32 partial sums of this many, then into f64.
 const CHUNK: usize = 16;
 
+/// Columns ahead of the one being read whose cache lines are requested early.
+const AHEAD: usize = 2;
+
+/// Asks for column `j`'s cache lines ahead of use: the columns of a step are
+/// scattered, so the hardware prefetcher cannot guess the next one.
+#[inline(always)]
+fn prefetch_column(w: &[f32], len: usize, j: u32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let start = j as usize * len;
+        if start + len <= w.len() {
+            let p = w[start..].as_ptr();
+            let mut k = 0;
+            while k < len {
+                // SAFETY: prefetching is a hint with no memory access of its own;
+                // the address lies inside `w`.
+                unsafe {
+                    std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(
+                        p.add(k).cast(),
+                    )
+                };
+                k += 16;
+            }
+        }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (w, len, j);
+}
+
 #[inline(always)]
 fn sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32]) {
     acc.iter_mut().for_each(|a| *a = 0.0);
-    for chunk in x.chunks(CHUNK) {
+    for (c, chunk) in x.chunks(CHUNK).enumerate() {
         tmp.iter_mut().for_each(|t| *t = 0.0);
-        for &j in chunk {
+        for (k, &j) in chunk.iter().enumerate() {
+            if let Some(&next) = x.get(c * CHUNK + k + AHEAD) {
+                prefetch_column(w, len, next);
+            }
             let col = &w[j as usize * len..][..len];
             for (t, &v) in tmp.iter_mut().zip(col) {
                 *t += v;

@@ -9,6 +9,7 @@
 //! the fast path is tested against. This module does not act: control reads
 //! predictions from here, never the other way round.
 
+mod columns;
 mod control;
 mod custom;
 mod group;

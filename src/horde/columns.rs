@@ -1,0 +1,160 @@
+//! Weight storage: a zeroed f32 buffer that, where the operating system
+//! offers them, lives on 2 MiB pages.
+//!
+//! A step reads and writes a few hundred columns scattered over a block's
+//! weights. On 4 KiB pages nearly every column costs a TLB miss and a page
+//! walk, which at hundreds of thousands of demons costs more than the data
+//! itself; on 2 MiB pages a block's weights need a handful of TLB entries.
+//! On Linux large buffers are mapped directly and marked for transparent
+//! huge pages (`madvise`); everywhere else, and for small buffers, this is a
+//! plain `Vec<f32>`.
+
+use std::ops::{Deref, DerefMut};
+
+/// Buffers at least this large are mapped on their own (Linux).
+#[cfg(target_os = "linux")]
+const MAP_FROM: usize = 2 << 20;
+#[cfg(target_os = "linux")]
+const HUGE_PAGE: usize = 2 << 20;
+
+/// A zeroed, fixed-length f32 buffer.
+pub(crate) struct Columns {
+    storage: Storage,
+}
+
+enum Storage {
+    Heap(Vec<f32>),
+    #[cfg(target_os = "linux")]
+    Mapped(Mapping),
+}
+
+/// An anonymous private mapping of `len` f32, 2 MiB-aligned.
+#[cfg(target_os = "linux")]
+struct Mapping {
+    ptr: std::ptr::NonNull<f32>,
+    len: usize,
+    bytes: usize,
+}
+
+// SAFETY: a Mapping owns its memory exclusively, like a Vec.
+#[cfg(target_os = "linux")]
+unsafe impl Send for Mapping {}
+// SAFETY: shared access is read-only through `&[f32]`.
+#[cfg(target_os = "linux")]
+unsafe impl Sync for Mapping {}
+
+#[cfg(target_os = "linux")]
+impl Mapping {
+    fn new(len: usize) -> Option<Mapping> {
+        let bytes = (len * 4).div_ceil(HUGE_PAGE) * HUGE_PAGE;
+        let span = bytes + HUGE_PAGE;
+        // SAFETY: an anonymous mapping with no address hint; the result is checked.
+        let base = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                span,
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_PRIVATE | libc::MAP_ANONYMOUS,
+                -1,
+                0,
+            )
+        };
+        if base == libc::MAP_FAILED {
+            return None;
+        }
+        // Keep the 2 MiB-aligned part and give back the slack on either side.
+        let start = (base as usize).div_ceil(HUGE_PAGE) * HUGE_PAGE;
+        let head = start - base as usize;
+        let tail = span - head - bytes;
+        // SAFETY: both ranges lie inside the mapping just made and are not used.
+        unsafe {
+            if head > 0 {
+                libc::munmap(base, head);
+            }
+            if tail > 0 {
+                libc::munmap((start + bytes) as *mut libc::c_void, tail);
+            }
+            // A hint: without transparent huge pages this changes nothing.
+            libc::madvise(start as *mut libc::c_void, bytes, libc::MADV_HUGEPAGE);
+        }
+        Some(Mapping {
+            ptr: std::ptr::NonNull::new(start as *mut f32)?,
+            len,
+            bytes,
+        })
+    }
+}
+
+#[cfg(target_os = "linux")]
+impl Drop for Mapping {
+    fn drop(&mut self) {
+        // SAFETY: the range is exactly the mapping this value owns.
+        unsafe {
+            libc::munmap(self.ptr.as_ptr().cast(), self.bytes);
+        }
+    }
+}
+
+impl Columns {
+    /// `len` zeros.
+    pub fn zeroed(len: usize) -> Columns {
+        #[cfg(target_os = "linux")]
+        if len * 4 >= MAP_FROM
+            && let Some(m) = Mapping::new(len)
+        {
+            return Columns {
+                storage: Storage::Mapped(m),
+            };
+        }
+        Columns {
+            storage: Storage::Heap(vec![0.0; len]),
+        }
+    }
+}
+
+impl Deref for Columns {
+    type Target = [f32];
+    fn deref(&self) -> &[f32] {
+        match &self.storage {
+            Storage::Heap(v) => v,
+            // SAFETY: the mapping holds `len` initialised (zero-filled) f32 and lives as long as self.
+            #[cfg(target_os = "linux")]
+            Storage::Mapped(m) => unsafe { std::slice::from_raw_parts(m.ptr.as_ptr(), m.len) },
+        }
+    }
+}
+
+impl DerefMut for Columns {
+    fn deref_mut(&mut self) -> &mut [f32] {
+        match &mut self.storage {
+            Storage::Heap(v) => v,
+            // SAFETY: as in `deref`, and `&mut self` makes the access unique.
+            #[cfg(target_os = "linux")]
+            Storage::Mapped(m) => unsafe { std::slice::from_raw_parts_mut(m.ptr.as_ptr(), m.len) },
+        }
+    }
+}
+
+impl std::fmt::Debug for Columns {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "Columns({} f32)", self.len())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn large_and_small_buffers_start_at_zero_and_hold_what_is_written() {
+        for len in [0, 3, 1 << 20, (3 << 20) + 5] {
+            let mut c = Columns::zeroed(len);
+            assert_eq!(c.len(), len);
+            assert!(c.iter().all(|&v| v == 0.0));
+            for (i, v) in c.iter_mut().enumerate() {
+                *v = i as f32;
+            }
+            assert!(c.iter().enumerate().all(|(i, &v)| v == i as f32));
+        }
+    }
+}

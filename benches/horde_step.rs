@@ -34,7 +34,8 @@ fn horde_step(c: &mut Criterion) {
     let mut group = c.benchmark_group("horde_step_nexting_6156");
     group.sample_size(30);
     for (name, method) in [
-        ("deferred", TraceMethod::default()),
+        ("auto", TraceMethod::Auto),
+        ("deferred", TraceMethod::DEFERRED),
         ("direct_exact", TraceMethod::Direct { threshold: 0.0 }),
     ] {
         let mut horde = nexting_horde(workload::DEMONS, 1, threads, method).unwrap();

@@ -17,7 +17,7 @@ use crate::error::{Error, Result};
 /// The first bytes of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"HORDECK\x01";
 /// The format version this build writes and reads.
-pub const VERSION: u32 = 1;
+pub const VERSION: u32 = 2;
 const HEADER: usize = 8 + 4 + 8 + 8;
 
 /// FNV-1a, 64-bit: a checksum stable across platforms and Rust versions.

@@ -251,8 +251,8 @@ struct BenchArgs {
     /// Steps timed through the per-demon reference (0 skips it).
     #[arg(long, default_value_t = 10)]
     baseline_steps: usize,
-    /// Trace method: `deferred` (exact, default) or `direct` (exact unless --threshold > 0).
-    #[arg(long, default_value = "deferred")]
+    /// Trace method: `auto` (per group, exact, default), `deferred` (exact) or `direct` (exact unless --threshold > 0).
+    #[arg(long, default_value = "auto")]
     method: String,
     /// Drop trace entries of magnitude at most this (direct method only; truncates).
     #[arg(long, default_value_t = 0.0)]
@@ -280,14 +280,15 @@ fn run(cli: Cli) -> horde::Result<()> {
     match cli.command {
         Command::Bench(a) => {
             let method = match a.method.as_str() {
-                "deferred" => TraceMethod::default(),
+                "auto" => TraceMethod::Auto,
+                "deferred" => TraceMethod::DEFERRED,
                 "direct" => TraceMethod::Direct {
                     threshold: a.threshold,
                 },
                 other => {
                     return Err(horde::Error::invalid(
                         "--method",
-                        format!("'{other}' is not a trace method (deferred, direct)"),
+                        format!("'{other}' is not a trace method (auto, deferred, direct)"),
                     ));
                 }
             };

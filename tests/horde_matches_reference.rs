@@ -126,6 +126,11 @@ fn close(a: f64, b: f64, tol: f64) -> bool {
 }
 
 fn run(method: TraceMethod, block: usize, threads: usize, off_policy: bool) {
+    run_with(method, block, threads, off_policy, 0.03);
+}
+
+/// `end_p`: the chance of an episode end per step.
+fn run_with(method: TraceMethod, block: usize, threads: usize, off_policy: bool, end_p: f64) {
     let mut rng = Lcg(7);
     let specs = random_demons(&mut rng, 300, off_policy);
     let mut b = Horde::builder(coder())
@@ -148,7 +153,7 @@ fn run(method: TraceMethod, block: usize, threads: usize, off_policy: bool) {
         for x in &mut o {
             *x = (*x + 0.15 * (rng.next() - 0.5)).clamp(0.0, 1.0);
         }
-        let terminal = rng.next() < 0.03;
+        let terminal = rng.next() < end_p;
         if off_policy {
             // A uniform behaviour policy over two actions.
             let taken = ActionTaken {
@@ -185,7 +190,7 @@ fn run(method: TraceMethod, block: usize, threads: usize, off_policy: bool) {
             );
         }
     }
-    assert!(episodes > 10);
+    assert!(episodes > 10 || end_p == 0.0);
     for (i, d) in slow.demons().iter().enumerate() {
         let w = fast.weights(horde::DemonId(i)).unwrap();
         for (j, (&a, &b)) in w.iter().zip(d.weights()).enumerate() {
@@ -205,13 +210,39 @@ fn run(method: TraceMethod, block: usize, threads: usize, off_policy: bool) {
 }
 
 #[test]
+fn auto_matches_reference() {
+    run(TraceMethod::Auto, 7, 1, false);
+}
+
+#[test]
 fn deferred_matches_reference() {
-    run(TraceMethod::default(), 7, 1, false);
+    run(TraceMethod::DEFERRED, 7, 1, false);
 }
 
 #[test]
 fn deferred_with_frequent_rebases_matches_reference() {
     run(TraceMethod::Deferred { rebase_below: 0.5 }, 16, 2, false);
+}
+
+/// No episode ends and an epoch every step or two: the ring of epochs fills
+/// again and again, so columns idle for many epochs are folded on their own,
+/// and weights that waited many epochs are compared too.
+#[test]
+fn deferred_with_a_full_ring_of_epochs_matches_reference() {
+    run_with(
+        TraceMethod::Deferred { rebase_below: 0.5 },
+        16,
+        2,
+        false,
+        0.0,
+    );
+    run_with(
+        TraceMethod::Deferred { rebase_below: 0.5 },
+        11,
+        1,
+        true,
+        0.0,
+    );
 }
 
 #[test]
@@ -221,7 +252,7 @@ fn direct_exact_matches_reference() {
 
 #[test]
 fn off_policy_td_and_gtd_deferred_matches_reference() {
-    run(TraceMethod::default(), 9, 2, true);
+    run(TraceMethod::DEFERRED, 9, 2, true);
 }
 
 #[test]

@@ -21,8 +21,22 @@
 //!   U_j -= Δê_j S there. The weight update W += A ⊗ e becomes S += P A. A step
 //!   costs O(m d) whatever the trace's length. As P shrinks, U's entries grow
 //!   like 1/P and cancel, so when P would fall below `rebase_below` (or the
-//!   trace is reset by gamma lambda = 0) the group folds U += ê ⊗ S over the
-//!   trace's nonzeros and restarts from P = 1.
+//!   trace is cut by gamma lambda = 0 or rho = 0) the *epoch* ends: S is
+//!   kept (as R'_k, below), S restarts at 0 and P at 1.
+//!
+//!   Folding the old epoch's ê ⊗ S into U at once would touch the whole trace
+//!   (thousands of columns) every few steps. Instead each column keeps its
+//!   coefficient c_j in the units of the epoch k_j it was last touched in, and
+//!   every closed epoch k keeps R'_k = sum over closed epochs l >= k of
+//!   π(k, l) S_l, with π(k, l) the product of the closing scales of epochs
+//!   k..l-1. Then W_j = U_j + c_j R'_{k_j} for a column of a closed epoch, and
+//!   a column is brought into the open epoch (U_j += c_j R'_{k_j}, c_j *=
+//!   π(k_j, now)) when it is next active, which the step touches anyway. Only
+//!   columns idle for [`EPOCHS`]/2 epochs are ever folded on their own.
+//!
+//! `Auto` picks per group: `Direct` where the trace never outlives a step
+//! (gamma or lambda constant 0, so the trace is x_t and direct costs m columns),
+//! `Deferred` elsewhere. GTD(lambda) groups always hold their trace directly.
 //!
 //! Both produce the same numbers as the per-demon reference up to rounding
 //! (`tests/horde_matches_reference.rs`).
@@ -34,9 +48,13 @@ use crate::learn::{Learner, StepSize, Trace};
 use crate::question::{ActionTaken, Cumulant, StateValue, TargetPolicy};
 
 /// How a group holds its shared trace.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum TraceMethod {
+    /// Per group, the cheaper exact method: `Direct { threshold: 0 }` where the
+    /// trace lasts one step (gamma or lambda constant 0), `Deferred` elsewhere.
+    #[default]
+    Auto,
     /// The trace itself; entries of magnitude at most `threshold` are dropped.
     /// `threshold: 0.0` is exact (only entries that are exactly 0 go); a positive
     /// threshold truncates the trace, an approximation.
@@ -51,13 +69,20 @@ pub enum TraceMethod {
     },
 }
 
-impl Default for TraceMethod {
-    fn default() -> Self {
-        TraceMethod::Deferred {
-            rebase_below: 1.0 / 16.0,
-        }
-    }
+impl TraceMethod {
+    /// The deferred method with its default rebase threshold (1/16: U's entries
+    /// grow at most 16-fold, costing 4 of f32's 24 bits before they cancel).
+    pub const DEFERRED: TraceMethod = TraceMethod::Deferred {
+        rebase_below: 1.0 / 16.0,
+    };
+
+    /// The exact direct method.
+    pub const DIRECT: TraceMethod = TraceMethod::Direct { threshold: 0.0 };
 }
+
+/// Epochs a deferred group keeps at most; when the ring is nearly full, the
+/// columns idle since the older half are folded into U.
+pub(crate) const EPOCHS: u64 = 32;
 
 /// What makes demons share a trace.
 #[derive(Clone, Debug)]
@@ -171,6 +196,106 @@ impl SparseTrace {
     }
 }
 
+/// The deferred trace: e_j = P c_j π(k_j) (see the module docs), kept dense.
+#[derive(Clone, Debug, Default)]
+struct EpochTrace {
+    /// c_j, in the units of epoch k_j; 0 off the trace.
+    coef: Vec<f64>,
+    /// k_j.
+    epoch: Vec<u64>,
+    /// The open epoch.
+    cur: u64,
+    /// No coefficient is in an epoch older than this.
+    oldest: u64,
+    /// π(k, cur) at slot k % EPOCHS for oldest <= k <= cur (1 at cur).
+    pi: Vec<f64>,
+    /// P.
+    scale: f64,
+}
+
+fn slot(k: u64) -> u32 {
+    (k % EPOCHS) as u32
+}
+
+impl EpochTrace {
+    fn new(features: usize) -> Self {
+        EpochTrace {
+            coef: vec![0.0; features],
+            epoch: vec![0; features],
+            cur: 0,
+            oldest: 0,
+            pi: vec![1.0; EPOCHS as usize],
+            scale: 1.0,
+        }
+    }
+
+    fn pi(&self, k: u64) -> f64 {
+        self.pi[slot(k) as usize]
+    }
+
+    /// Ends the open epoch, whose ê becomes the next one's at scale `rho`:
+    /// `ring` gets (slot, π(k, cur)) of every live epoch, the closing one last,
+    /// for the blocks' R'_k += π S (R'_cur = S).
+    fn close(&mut self, rho: f64, ring: &mut Vec<(u32, f64)>) {
+        ring.clear();
+        for k in self.oldest..=self.cur {
+            ring.push((slot(k), self.pi(k)));
+            self.pi[slot(k) as usize] *= rho;
+        }
+        self.cur += 1;
+        self.pi[slot(self.cur) as usize] = 1.0;
+    }
+
+    /// Brings column j into the open epoch; if it carries deferred weight,
+    /// records (j, c_j, slot of k_j) for the blocks' U_j += c_j R'_{k_j}.
+    fn catch_up(&mut self, j: u32, out: &mut Folds) {
+        let ju = j as usize;
+        let k = self.epoch[ju];
+        if k == self.cur {
+            return;
+        }
+        let c = self.coef[ju];
+        if c != 0.0 {
+            out.cols.push(j);
+            out.coef.push(c);
+            out.slots.push(slot(k));
+            self.coef[ju] = c * self.pi(k);
+        }
+        self.epoch[ju] = self.cur;
+    }
+
+    /// Keeps room in the ring for two closes this step: when it is nearly full,
+    /// brings every column of the older half into the open epoch.
+    fn make_room(&mut self, out: &mut Folds) {
+        if self.cur - self.oldest <= EPOCHS - 3 {
+            return;
+        }
+        let keep = self.cur - EPOCHS / 2;
+        for j in 0..self.coef.len() {
+            if self.epoch[j] < keep {
+                self.catch_up(j as u32, out);
+            }
+        }
+        self.oldest = keep;
+    }
+}
+
+/// Columns to bring into the open epoch: U_j += coef R'_slot.
+#[derive(Clone, Debug, Default)]
+struct Folds {
+    cols: Vec<u32>,
+    coef: Vec<f64>,
+    slots: Vec<u32>,
+}
+
+impl Folds {
+    fn clear(&mut self) {
+        self.cols.clear();
+        self.coef.clear();
+        self.slots.clear();
+    }
+}
+
 /// What every block of a group does this step; built once per group, read by all blocks.
 #[derive(Clone, Debug, Default)]
 struct Plan {
@@ -184,16 +309,21 @@ struct Plan {
     overlap: f64,
     /// alpha_t of a true online group.
     alpha_t: f64,
-    /// Fold U += ê ⊗ S at the end of this step (deferred only).
+    /// Fold x_{t+1} (U += ê ⊗ S there) and close the epoch at the end of this step (deferred only).
     fold: bool,
-    /// Columns to fold before pass 1, with their ê_j: a zero ratio cut the trace.
-    cut_cols: Vec<u32>,
-    cut_a: Vec<f64>,
+    /// Deferred: idle columns folded to make room in the ring, first of all.
+    evict: Folds,
+    /// Deferred: the ring update of an epoch cut (rho_t = 0) before pass 1.
+    cut: Vec<(u32, f64)>,
+    /// Deferred: the columns of x_{t+1} brought into the open epoch before pass 1.
+    lazy: Folds,
+    /// Deferred: the ring update closing the epoch after pass 2.
+    close: Vec<(u32, f64)>,
     /// Pass 2 columns with coefficients on A and (true online) B.
     cols: Vec<u32>,
     a: Vec<f32>,
     b: Vec<f32>,
-    /// Fold columns with their ê_j.
+    /// Fold columns (x_{t+1}) with their ê_j.
     fold_cols: Vec<u32>,
     fold_a: Vec<f64>,
     /// Reused buffer.
@@ -212,6 +342,8 @@ pub(crate) struct Block {
     v_old: Vec<f64>,
     /// Deferred weight scalars.
     s: Vec<f64>,
+    /// Deferred: R'_k of each closed live epoch k, `len` at slot k % EPOCHS.
+    r: Vec<f64>,
     alpha: Vec<f64>,
     per_active: Vec<bool>,
     /// GTD(lambda) only: secondary weights H (feature-major like w), h . x_t, beta.
@@ -282,6 +414,8 @@ pub(crate) struct BlockState {
     v: Vec<f64>,
     v_old: Vec<f64>,
     s: Vec<f64>,
+    /// R'_k of the closed live epochs, oldest first (deferred only).
+    r: Vec<f64>,
     #[serde(with = "crate::checkpoint::f32s")]
     h: Vec<f32>,
     g: Vec<f64>,
@@ -294,10 +428,16 @@ pub(crate) struct BlockState {
 /// What a group has learned: its trace and its blocks.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct GroupState {
+    /// The trace's columns and values (deferred: c_j, with its epoch in `epoch`).
     idx: Vec<u32>,
     val: Vec<f64>,
+    epoch: Vec<u64>,
     scale: f64,
     alpha_t: f64,
+    /// Deferred: the open and the oldest live epoch, π(k, cur) oldest first.
+    cur: u64,
+    oldest: u64,
+    pi: Vec<f64>,
     blocks: Vec<BlockState>,
 }
 
@@ -305,7 +445,10 @@ pub(crate) struct GroupState {
 pub(crate) struct Group {
     pub key: GroupKey,
     pub method: TraceMethod,
+    /// The trace of a direct group.
     trace: SparseTrace,
+    /// The trace of a deferred group.
+    epochs: EpochTrace,
     plan: Plan,
     pub blocks: Vec<Block>,
     features: usize,
@@ -324,15 +467,20 @@ impl Group {
         // GTD(lambda) needs e . h for every demon, which the deferred form
         // does not give cheaply: its groups hold the trace directly.
         let gtd = key.learner == Learner::Gtd;
+        let zero = |v: &StateValue| matches!(v, StateValue::Constant(c) if *c == 0.0);
+        let one_step = zero(&key.gamma) || zero(&key.lambda);
         let method = match method {
-            TraceMethod::Deferred { .. } if gtd => TraceMethod::Direct { threshold: 0.0 },
+            TraceMethod::Deferred { .. } | TraceMethod::Auto if gtd => TraceMethod::DIRECT,
+            TraceMethod::Auto if one_step => TraceMethod::DIRECT,
+            TraceMethod::Auto => TraceMethod::DEFERRED,
             m => m,
         };
+        let deferred = matches!(method, TraceMethod::Deferred { .. });
         let mut blocks = Vec::new();
         let mut members = members.into_iter().peekable();
         while members.peek().is_some() {
             let chunk: Vec<Member> = members.by_ref().take(block_len).collect();
-            blocks.push(Block::new(chunk, features, gtd));
+            blocks.push(Block::new(chunk, features, gtd, deferred));
         }
         Group {
             key,
@@ -340,6 +488,11 @@ impl Group {
             trace: SparseTrace {
                 scale: 1.0,
                 ..SparseTrace::default()
+            },
+            epochs: if deferred {
+                EpochTrace::new(features)
+            } else {
+                EpochTrace::default()
             },
             plan: Plan::default(),
             blocks,
@@ -353,9 +506,19 @@ impl Group {
         self.blocks.iter().map(|b| b.len).sum()
     }
 
+    fn deferred(&self) -> bool {
+        matches!(self.method, TraceMethod::Deferred { .. })
+    }
+
     /// Nonzero entries of the shared trace.
     pub fn trace_nnz(&self) -> usize {
-        self.trace.idx.len()
+        if !self.deferred() {
+            return self.trace.idx.len();
+        }
+        let tr = &self.epochs;
+        (0..tr.coef.len())
+            .filter(|&j| tr.coef[j] != 0.0 && tr.pi(tr.epoch[j]) != 0.0)
+            .count()
     }
 
     /// Evaluates rho_t on S_t, gamma and lambda on S_{t+1}.
@@ -388,33 +551,46 @@ impl Group {
         }
     }
 
-    fn drop_at_most(&self) -> f64 {
-        match self.method {
-            TraceMethod::Direct { threshold } => threshold,
-            TraceMethod::Deferred { .. } => 0.0,
-        }
-    }
-
     /// Begins an episode at x_0: folds any deferred weight, resets the trace to
     /// e_0 = x_0 (alpha_0 x_0 for dutch traces) and computes the predictions.
     pub fn start(&mut self, x: &[u32]) {
-        if !self.trace.idx.is_empty() && matches!(self.method, TraceMethod::Deferred { .. }) {
-            let (cols, a) = (&self.trace.idx, &self.trace.val);
-            for block in &mut self.blocks {
-                block.fold(cols, a);
-            }
-        }
         self.alpha_t = self.key.trace_step.map_or(0.0, |s| s.at(x.len()));
         let add = if self.trace_rule() == TraceRule::Dutch {
             self.alpha_t
         } else {
             1.0
         };
-        self.trace.idx.clear();
-        self.trace.val.clear();
-        self.trace.idx.extend_from_slice(x);
-        self.trace.val.resize(x.len(), add);
-        self.trace.scale = 1.0;
+        if self.deferred() {
+            // Fold every deferred weight into U, then restart the epochs.
+            let tr = &mut self.epochs;
+            let (mut old, mut open) = (Folds::default(), Folds::default());
+            for j in 0..tr.coef.len() {
+                tr.catch_up(j as u32, &mut old);
+                if tr.coef[j] != 0.0 {
+                    open.cols.push(j as u32);
+                    open.coef.push(tr.coef[j]);
+                }
+            }
+            for block in &mut self.blocks {
+                block.catch_up(&old);
+                block.fold(&open.cols, &open.coef);
+            }
+            tr.coef.iter_mut().for_each(|c| *c = 0.0);
+            tr.cur += 1;
+            tr.oldest = tr.cur;
+            tr.epoch.iter_mut().for_each(|k| *k = tr.cur);
+            tr.pi[slot(tr.cur) as usize] = 1.0;
+            tr.scale = 1.0;
+            for &j in x {
+                tr.coef[j as usize] = add;
+            }
+        } else {
+            self.trace.idx.clear();
+            self.trace.val.clear();
+            self.trace.idx.extend_from_slice(x);
+            self.trace.val.resize(x.len(), add);
+            self.trace.scale = 1.0;
+        }
         for block in &mut self.blocks {
             block.start(x);
         }
@@ -423,133 +599,38 @@ impl Group {
     /// Plans this step and advances the shared trace to e_{t+1}; the blocks then
     /// run [`Block::step`] with the plan. `x` is x_t, `x_next` is x_{t+1}.
     pub fn prepare(&mut self, x: &[u32], x_next: &[u32], sig: Signals) {
-        let beta = sig.gamma * sig.lambda;
         let rule = self.trace_rule();
-        let drop_at_most = self.drop_at_most();
-        let deferred = matches!(self.method, TraceMethod::Deferred { .. });
-        let tr = &mut self.trace;
         let plan = &mut self.plan;
-        plan.cut_cols.clear();
-        plan.cut_a.clear();
-        // e_t = rho_t (x_t + gamma_t lambda_t e_{t-1}): the bracket was formed last step.
-        if sig.rho == 0.0 {
-            if deferred {
-                plan.cut_cols.extend_from_slice(&tr.idx);
-                plan.cut_a.extend_from_slice(&tr.val);
-            }
-            tr.idx.clear();
-            tr.val.clear();
-            tr.scale = 1.0;
-        } else if sig.rho != 1.0 {
-            if deferred {
-                tr.scale *= sig.rho;
-            } else {
-                tr.val.iter_mut().for_each(|v| *v *= sig.rho);
-            }
-        }
-        plan.p = if tr.idx.is_empty() { 0.0 } else { tr.scale };
-        plan.x_hat = tr.dot(x_next);
-        plan.ex = tr.scale * plan.x_hat;
+        plan.cols.clear();
+        plan.a.clear();
+        plan.b.clear();
+        plan.fold_cols.clear();
+        plan.fold_a.clear();
+        plan.evict.clear();
+        plan.lazy.clear();
+        plan.cut.clear();
+        plan.close.clear();
+        plan.fold = false;
         plan.alpha_t = self.alpha_t;
         plan.overlap = if rule == TraceRule::Dutch || self.key.learner == Learner::Gtd {
             intersection_len(x, x_next) as f64
         } else {
             0.0
         };
-        plan.cols.clear();
-        plan.a.clear();
-        plan.b.clear();
-        plan.fold_cols.clear();
-        plan.fold_a.clear();
         let alpha_next = self.key.trace_step.map_or(0.0, |s| s.at(x_next.len()));
-        let dutch_add = alpha_next * (1.0 - beta * plan.ex);
-        let increment = move |decayed: f64| match rule {
-            TraceRule::Accumulating => 1.0,
-            TraceRule::Replacing => 1.0 - decayed,
-            TraceRule::Dutch => dutch_add,
+        let step = Advance {
+            rule,
+            x,
+            x_next,
+            sig,
+            alpha_next,
         };
         match self.method {
-            TraceMethod::Direct { .. } => {
-                plan.fold = false;
-                // Pass 2 uses e_t itself (plus x_t for true online).
-                if rule == TraceRule::Dutch {
-                    plan.scratch.clear();
-                    plan.scratch.extend(tr.val.iter().map(|&v| v as f32));
-                    merge_cols(
-                        &tr.idx,
-                        &plan.scratch,
-                        x,
-                        &mut plan.cols,
-                        &mut plan.a,
-                        &mut plan.b,
-                    );
-                } else {
-                    plan.cols.extend_from_slice(&tr.idx);
-                    plan.a.extend(tr.val.iter().map(|&v| v as f32));
-                }
-                tr.merge(
-                    x_next,
-                    |e| beta * e,
-                    |e| {
-                        let d = beta * e;
-                        d + increment(d)
-                    },
-                    drop_at_most,
-                );
-            }
             TraceMethod::Deferred { rebase_below } => {
-                let p_next = tr.scale * beta;
-                plan.fold = beta == 0.0 || p_next < rebase_below || p_next > 1.0 / rebase_below;
-                if plan.fold {
-                    plan.fold_cols.extend_from_slice(&tr.idx);
-                    plan.fold_a.extend_from_slice(&tr.val);
-                    if rule == TraceRule::Dutch {
-                        plan.cols.extend_from_slice(x);
-                        plan.a.resize(x.len(), 0.0);
-                        plan.b.resize(x.len(), 1.0);
-                    }
-                    // Restart at P = 1 holding e_{t+1} itself.
-                    let to_true = tr.scale * beta;
-                    tr.merge(
-                        x_next,
-                        |v| v * to_true,
-                        |v| {
-                            let d = v * to_true;
-                            d + increment(d)
-                        },
-                        0.0,
-                    );
-                    tr.scale = 1.0;
-                } else {
-                    // ê_j += Δ_j on x_{t+1}; W stays fixed if U_j -= Δ_j S there.
-                    plan.scratch.clear();
-                    let deltas = &mut plan.scratch;
-                    tr.merge(
-                        x_next,
-                        |v| v,
-                        |v| {
-                            let delta = increment(p_next * v) / p_next;
-                            deltas.push(-delta as f32);
-                            v + delta
-                        },
-                        f64::NEG_INFINITY,
-                    );
-                    tr.scale = p_next;
-                    if rule == TraceRule::Dutch {
-                        merge_cols(
-                            x_next,
-                            &plan.scratch,
-                            x,
-                            &mut plan.cols,
-                            &mut plan.a,
-                            &mut plan.b,
-                        );
-                    } else {
-                        plan.cols.extend_from_slice(x_next);
-                        plan.a.extend_from_slice(&plan.scratch);
-                    }
-                }
+                step.deferred(&mut self.epochs, plan, rebase_below);
             }
+            TraceMethod::Direct { threshold } => step.direct(&mut self.trace, plan, threshold),
+            TraceMethod::Auto => unreachable!("resolved when the group is made"),
         }
         self.alpha_t = alpha_next;
     }
@@ -560,9 +641,18 @@ impl Group {
         let mut w: Vec<f64> = (0..self.features)
             .map(|j| f64::from(b.w[j * b.len + slot]))
             .collect();
-        if matches!(self.method, TraceMethod::Deferred { .. }) {
-            for (&j, &v) in self.trace.idx.iter().zip(&self.trace.val) {
-                w[j as usize] += v * b.s[slot];
+        if self.deferred() {
+            let tr = &self.epochs;
+            for (j, w) in w.iter_mut().enumerate() {
+                let (c, k) = (tr.coef[j], tr.epoch[j]);
+                if c != 0.0 {
+                    // A column of a closed epoch also holds its share of the open one.
+                    *w += c * if k == tr.cur {
+                        b.s[slot]
+                    } else {
+                        b.ring(k)[slot] + tr.pi(k) * b.s[slot]
+                    };
+                }
             }
         }
         w
@@ -576,13 +666,40 @@ impl Group {
 
     /// A copy of what the group has learned.
     pub fn export(&self) -> GroupState {
-        GroupState {
+        let mut state = GroupState {
             idx: self.trace.idx.clone(),
             val: self.trace.val.clone(),
+            epoch: Vec::new(),
             scale: self.trace.scale,
             alpha_t: self.alpha_t,
-            blocks: self.blocks.iter().map(Block::export).collect(),
-        }
+            cur: 0,
+            oldest: 0,
+            pi: Vec::new(),
+            blocks: Vec::new(),
+        };
+        let closed = if self.deferred() {
+            let tr = &self.epochs;
+            for (j, &c) in tr.coef.iter().enumerate() {
+                if c != 0.0 {
+                    state.idx.push(j as u32);
+                    state.val.push(c);
+                    state.epoch.push(tr.epoch[j]);
+                }
+            }
+            state.scale = tr.scale;
+            state.cur = tr.cur;
+            state.oldest = tr.oldest;
+            state.pi = (tr.oldest..=tr.cur).map(|k| tr.pi(k)).collect();
+            tr.oldest..tr.cur
+        } else {
+            0..0
+        };
+        state.blocks = self
+            .blocks
+            .iter()
+            .map(|b| b.export(closed.clone()))
+            .collect();
+        state
     }
 
     /// Why `state` cannot be this group's, if it cannot.
@@ -604,20 +721,57 @@ impl Group {
         {
             return Some("a trace that is not a sorted list of this horde's features".into());
         }
+        let closed = if self.deferred() {
+            let live = state.cur.checked_sub(state.oldest);
+            let ok = live.is_some_and(|l| l < EPOCHS - 1)
+                && state.pi.len() as u64 == live.unwrap_or(0) + 1
+                && state.epoch.len() == state.idx.len()
+                && state
+                    .epoch
+                    .iter()
+                    .all(|k| (state.oldest..=state.cur).contains(k));
+            if !ok {
+                return Some("a deferred trace whose epochs do not fit together".into());
+            }
+            (state.cur - state.oldest) as usize
+        } else {
+            if !state.epoch.is_empty() || !state.pi.is_empty() {
+                return Some("a deferred trace where the horde holds its trace directly".into());
+            }
+            0
+        };
         self.blocks
             .iter()
             .zip(&state.blocks)
-            .find_map(|(b, s)| b.mismatch(s, self.features))
+            .find_map(|(b, s)| b.mismatch(s, self.features, closed))
     }
 
     /// Takes `state` over; [`mismatch`](Self::mismatch) must have passed.
     pub fn import(&mut self, state: GroupState) {
-        self.trace.idx = state.idx;
-        self.trace.val = state.val;
-        self.trace.scale = state.scale;
         self.alpha_t = state.alpha_t;
+        let closed = if self.deferred() {
+            let tr = &mut self.epochs;
+            tr.coef.iter_mut().for_each(|c| *c = 0.0);
+            tr.epoch.iter_mut().for_each(|k| *k = state.cur);
+            for ((&j, &c), &k) in state.idx.iter().zip(&state.val).zip(&state.epoch) {
+                tr.coef[j as usize] = c;
+                tr.epoch[j as usize] = k;
+            }
+            tr.cur = state.cur;
+            tr.oldest = state.oldest;
+            for (k, &pi) in (state.oldest..=state.cur).zip(&state.pi) {
+                tr.pi[slot(k) as usize] = pi;
+            }
+            tr.scale = state.scale;
+            state.oldest..state.cur
+        } else {
+            self.trace.idx = state.idx;
+            self.trace.val = state.val;
+            self.trace.scale = state.scale;
+            0..0
+        };
         for (b, s) in self.blocks.iter_mut().zip(&state.blocks) {
-            b.import(s);
+            b.import(s, closed.clone());
         }
     }
 
@@ -631,6 +785,139 @@ impl Group {
             },
             &mut self.blocks,
         )
+    }
+}
+
+/// One step's trace advance: e_t = rho_t (x_t + beta_t e_{t-1}) was formed
+/// last step up to rho_t; this forms e_t, plans the blocks' work and moves
+/// the trace on to e_{t+1} = beta e_t + increment on x_{t+1}.
+struct Advance<'a> {
+    rule: TraceRule,
+    x: &'a [u32],
+    x_next: &'a [u32],
+    sig: Signals,
+    alpha_next: f64,
+}
+
+impl Advance<'_> {
+    /// The trace increment on an active feature whose decayed value is `decayed`.
+    fn increment(&self, beta: f64, ex: f64) -> impl Fn(f64) -> f64 + use<> {
+        let rule = self.rule;
+        let dutch_add = self.alpha_next * (1.0 - beta * ex);
+        move |decayed: f64| match rule {
+            TraceRule::Accumulating => 1.0,
+            TraceRule::Replacing => 1.0 - decayed,
+            TraceRule::Dutch => dutch_add,
+        }
+    }
+
+    fn direct(&self, tr: &mut SparseTrace, plan: &mut Plan, drop_at_most: f64) {
+        let (x, x_next, sig) = (self.x, self.x_next, self.sig);
+        let beta = sig.gamma * sig.lambda;
+        if sig.rho == 0.0 {
+            tr.idx.clear();
+            tr.val.clear();
+        } else if sig.rho != 1.0 {
+            tr.val.iter_mut().for_each(|v| *v *= sig.rho);
+        }
+        tr.scale = 1.0;
+        plan.p = if tr.idx.is_empty() { 0.0 } else { 1.0 };
+        plan.x_hat = tr.dot(x_next);
+        plan.ex = plan.x_hat;
+        // Pass 2 uses e_t itself (plus x_t for true online).
+        if self.rule == TraceRule::Dutch {
+            plan.scratch.clear();
+            plan.scratch.extend(tr.val.iter().map(|&v| v as f32));
+            merge_cols(
+                &tr.idx,
+                &plan.scratch,
+                x,
+                &mut plan.cols,
+                &mut plan.a,
+                &mut plan.b,
+            );
+        } else {
+            plan.cols.extend_from_slice(&tr.idx);
+            plan.a.extend(tr.val.iter().map(|&v| v as f32));
+        }
+        let increment = self.increment(beta, plan.ex);
+        tr.merge(
+            x_next,
+            |e| beta * e,
+            |e| {
+                let d = beta * e;
+                d + increment(d)
+            },
+            drop_at_most,
+        );
+    }
+
+    fn deferred(&self, tr: &mut EpochTrace, plan: &mut Plan, rebase_below: f64) {
+        let (x, x_next, sig) = (self.x, self.x_next, self.sig);
+        let beta = sig.gamma * sig.lambda;
+        tr.make_room(&mut plan.evict);
+        let mut p = tr.scale;
+        if sig.rho == 0.0 {
+            tr.close(0.0, &mut plan.cut);
+            tr.scale = 1.0;
+            p = 0.0;
+        } else if sig.rho != 1.0 {
+            tr.scale *= sig.rho;
+            p = tr.scale;
+        }
+        let mut x_hat = 0.0;
+        for &j in x_next {
+            tr.catch_up(j, &mut plan.lazy);
+            x_hat += tr.coef[j as usize];
+        }
+        plan.p = p;
+        plan.x_hat = x_hat;
+        plan.ex = p * x_hat;
+        let increment = self.increment(beta, plan.ex);
+        let p_next = tr.scale * beta;
+        plan.fold = beta == 0.0 || p_next < rebase_below || p_next > 1.0 / rebase_below;
+        if plan.fold {
+            // Pass 2 folds x_{t+1} (U += ê ⊗ S) and the epoch closes; x_{t+1}
+            // starts the next one holding e_{t+1} itself (P = 1).
+            plan.fold_cols.extend_from_slice(x_next);
+            plan.fold_a
+                .extend(x_next.iter().map(|&j| tr.coef[j as usize]));
+            if self.rule == TraceRule::Dutch {
+                plan.cols.extend_from_slice(x);
+                plan.a.resize(x.len(), 0.0);
+                plan.b.resize(x.len(), 1.0);
+            }
+            tr.close(p_next, &mut plan.close);
+            for &j in x_next {
+                let d = tr.coef[j as usize] * p_next;
+                tr.coef[j as usize] = d + increment(d);
+                tr.epoch[j as usize] = tr.cur;
+            }
+            tr.scale = 1.0;
+        } else {
+            // ê_j += Δ_j on x_{t+1}; W stays fixed if U_j -= Δ_j S there.
+            plan.scratch.clear();
+            for &j in x_next {
+                let v = tr.coef[j as usize];
+                let delta = increment(p_next * v) / p_next;
+                plan.scratch.push(-delta as f32);
+                tr.coef[j as usize] = v + delta;
+            }
+            tr.scale = p_next;
+            if self.rule == TraceRule::Dutch {
+                merge_cols(
+                    x_next,
+                    &plan.scratch,
+                    x,
+                    &mut plan.cols,
+                    &mut plan.a,
+                    &mut plan.b,
+                );
+            } else {
+                plan.cols.extend_from_slice(x_next);
+                plan.a.extend_from_slice(&plan.scratch);
+            }
+        }
     }
 }
 
@@ -696,7 +983,7 @@ fn merge_cols(
 }
 
 impl Block {
-    fn new(members: Vec<Member>, features: usize, gtd: bool) -> Self {
+    fn new(members: Vec<Member>, features: usize, gtd: bool, deferred: bool) -> Self {
         let len = members.len();
         let mut block = Block {
             h: Columns::zeroed(if gtd { features * len } else { 0 }),
@@ -709,6 +996,7 @@ impl Block {
             v: vec![0.0; len],
             v_old: vec![0.0; len],
             s: vec![0.0; len],
+            r: vec![0.0; if deferred { EPOCHS as usize * len } else { 0 }],
             alpha: Vec::with_capacity(len),
             per_active: Vec::with_capacity(len),
             cumulant: Vec::with_capacity(len),
@@ -744,6 +1032,9 @@ impl Block {
                 self.h[j * len + slot] = 0.0;
             }
         }
+        for r in self.r.chunks_exact_mut(len) {
+            r[slot] = 0.0;
+        }
         for v in [
             &mut self.v,
             &mut self.v_old,
@@ -758,12 +1049,18 @@ impl Block {
         self.nonfinite[slot] = None;
     }
 
-    fn export(&self) -> BlockState {
+    /// R'_k of epoch k (deferred groups).
+    fn ring(&self, k: u64) -> &[f64] {
+        &self.r[slot(k) as usize * self.len..][..self.len]
+    }
+
+    fn export(&self, closed: std::ops::Range<u64>) -> BlockState {
         BlockState {
             w: self.w.to_vec(),
             v: self.v.clone(),
             v_old: self.v_old.clone(),
             s: self.s.clone(),
+            r: closed.flat_map(|k| self.ring(k).iter().copied()).collect(),
             h: self.h.to_vec(),
             g: self.g.clone(),
             delta_mean: self.delta_mean.clone(),
@@ -773,7 +1070,7 @@ impl Block {
         }
     }
 
-    fn mismatch(&self, s: &BlockState, features: usize) -> Option<String> {
+    fn mismatch(&self, s: &BlockState, features: usize, closed: usize) -> Option<String> {
         let len = self.len;
         let per_demon = [
             &s.v,
@@ -787,6 +1084,7 @@ impl Block {
         let ok = s.w.len() == features * len
             && s.h.len() == self.h.len()
             && s.nonfinite.len() == len
+            && s.r.len() == closed * len
             && per_demon.iter().all(|v| v.len() == len);
         (!ok).then(|| {
             format!("a block of another shape than this horde's {len} demons x {features} features")
@@ -795,7 +1093,11 @@ impl Block {
 
     /// Copies `s` in (the shapes were checked), keeping this block's own
     /// buffers so that repeated loads do not fragment the heap.
-    fn import(&mut self, s: &BlockState) {
+    fn import(&mut self, s: &BlockState, closed: std::ops::Range<u64>) {
+        let len = self.len;
+        for (k, r) in closed.zip(s.r.chunks_exact(len)) {
+            self.r[slot(k) as usize * len..][..len].copy_from_slice(r);
+        }
         self.w.copy_from_slice(&s.w);
         self.v.copy_from_slice(&s.v);
         self.v_old.copy_from_slice(&s.v_old);
@@ -866,13 +1168,39 @@ impl Block {
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
 
+    /// U_j += c_j R'_k over columns of closed epochs (deferred groups).
+    fn catch_up(&mut self, f: &Folds) {
+        if !f.cols.is_empty() {
+            kernels::fold_rows(&mut self.w, self.len, &f.cols, &f.coef, &f.slots, &self.r);
+        }
+    }
+
+    /// Closes the open epoch: R'_k += π(k, cur) S for the live epochs in
+    /// `ring` (the closing one last, where R' = S), then S = 0.
+    fn close_epoch(&mut self, ring: &[(u32, f64)]) {
+        let len = self.len;
+        let Some((&(last, _), older)) = ring.split_last() else {
+            return;
+        };
+        for &(k, pi) in older {
+            let r = &mut self.r[k as usize * len..][..len];
+            for (r, &s) in r.iter_mut().zip(&self.s) {
+                *r += pi * s;
+            }
+        }
+        self.r[last as usize * len..][..len].copy_from_slice(&self.s);
+        self.s.iter_mut().for_each(|s| *s = 0.0);
+    }
+
     pub fn step(&mut self, view: &GroupView<'_>, input: &StepInput<'_>) {
         if view.learner == Learner::Gtd {
             return self.step_gtd(view, input);
         }
         let plan = view.plan;
-        if !plan.cut_cols.is_empty() {
-            self.fold(&plan.cut_cols, &plan.cut_a);
+        if view.deferred {
+            self.catch_up(&plan.evict);
+            self.close_epoch(&plan.cut);
+            self.catch_up(&plan.lazy);
         }
         self.sum_columns(input.x_next);
         let dutch = view.learner == Learner::TrueOnline;
@@ -913,7 +1241,14 @@ impl Block {
             );
         }
         if plan.fold {
-            self.fold(&plan.fold_cols, &plan.fold_a);
+            kernels::fold(
+                &mut self.w,
+                self.len,
+                &plan.fold_cols,
+                &plan.fold_a,
+                &self.s,
+            );
+            self.close_epoch(&plan.close);
         }
     }
 

@@ -122,9 +122,26 @@ fn axpy2_impl(
 
 #[inline(always)]
 fn fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64]) {
-    for (&j, &aj) in cols.iter().zip(a) {
+    for (k, (&j, &aj)) in cols.iter().zip(a).enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
         let col = &mut w[j as usize * len..][..len];
         for (c, &v) in col.iter_mut().zip(s) {
+            *c = (f64::from(*c) + aj * v) as f32;
+        }
+    }
+}
+
+#[inline(always)]
+fn fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64]) {
+    for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
+        let col = &mut w[j as usize * len..][..len];
+        let r = &r[row as usize * len..][..len];
+        for (c, &v) in col.iter_mut().zip(r) {
             *c = (f64::from(*c) + aj * v) as f32;
         }
     }
@@ -174,4 +191,8 @@ dispatch!(
 dispatch!(
     /// Column cols[k] += a[k] * s, computed in f64 and rounded once.
     fold => fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64])
+);
+dispatch!(
+    /// Column cols[k] += a[k] * row rows[k] of `r` (rows of `len`), in f64, rounded once.
+    fold_rows => fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64])
 );

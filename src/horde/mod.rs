@@ -156,7 +156,7 @@ impl HordeBuilder {
         self
     }
 
-    /// How every group holds its trace (default: [`TraceMethod::Deferred`], exact).
+    /// How every group holds its trace (default: [`TraceMethod::Auto`], exact).
     pub fn trace_method(mut self, method: TraceMethod) -> Self {
         self.method = method;
         self

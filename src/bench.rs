@@ -230,7 +230,8 @@ pub fn measure_bandwidth(threads: usize, bytes: usize) -> f64 {
         .expect("a thread pool");
     let len = bytes / 4;
     pool.install(|| {
-        let mut buf = vec![0.0f32; len];
+        // The same storage as the weights (2 MiB pages where offered).
+        let mut buf = crate::horde::Columns::zeroed(len);
         buf.par_chunks_mut(1 << 16).for_each(|c| c.fill(1.0));
         let mut best = f64::INFINITY;
         for _ in 0..5 {

@@ -96,6 +96,20 @@ pub struct BenchReport {
     pub speedup_vs_baseline: f64,
     /// Bytes of weights the horde holds.
     pub weight_bytes: usize,
+    /// For a truncating method, its predictions against the exact method's
+    /// on the same stream (an exact twin run beside it, untimed).
+    pub truncation_error: Option<TruncationError>,
+}
+
+/// How far a truncating trace method's predictions are from the exact ones.
+#[derive(Clone, Debug, Serialize)]
+pub struct TruncationError {
+    /// Largest |v - v_exact| over every demon and timed step.
+    pub max_abs: f64,
+    /// Root mean square of v - v_exact over every demon and timed step.
+    pub rms: f64,
+    /// Root mean square of v_exact itself, for scale.
+    pub exact_rms: f64,
 }
 
 /// Builds the `nexting` horde with `demons` demons.
@@ -123,11 +137,30 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         ));
     }
     let mut horde = nexting_horde(opts.demons, opts.seed, opts.threads, opts.method)?;
+    let truncates = matches!(opts.method, TraceMethod::Direct { threshold } if threshold > 0.0);
+    let mut exact = if truncates {
+        Some(nexting_horde(
+            opts.demons,
+            opts.seed,
+            opts.threads,
+            TraceMethod::Auto,
+        )?)
+    } else {
+        None
+    };
     let mut sensors = workload::Sensors::new(opts.seed);
     horde.start(sensors.values())?;
-    for _ in 0..opts.warmup {
-        horde.step(sensors.step(), false)?;
+    if let Some(e) = &mut exact {
+        e.start(sensors.values())?;
     }
+    for _ in 0..opts.warmup {
+        let o = sensors.step();
+        horde.step(o, false)?;
+        if let Some(e) = &mut exact {
+            e.step(o, false)?;
+        }
+    }
+    let (mut max_abs, mut sq, mut exact_sq) = (0.0f64, 0.0, 0.0);
     let groups = horde.groups();
     let mut nnz = vec![0.0; groups.len()];
     let mut times = Vec::with_capacity(opts.steps);
@@ -137,6 +170,14 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         let t = Instant::now();
         horde.step(&o, false)?;
         times.push(t.elapsed().as_secs_f64());
+        if let Some(e) = &mut exact {
+            e.step(&o, false)?;
+            for (&v, &x) in horde.predictions().iter().zip(e.predictions()) {
+                max_abs = max_abs.max((v - x).abs());
+                sq += (v - x) * (v - x);
+                exact_sq += x * x;
+            }
+        }
         for (n, g) in nnz.iter_mut().zip(horde.groups()) {
             *n += g.trace_nnz as f64;
         }
@@ -166,6 +207,13 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .sum::<f64>()
         / demons_total.max(1) as f64;
     drop(horde);
+    drop(exact);
+    let samples = (opts.steps * opts.demons) as f64;
+    let truncation_error = truncates.then(|| TruncationError {
+        max_abs,
+        rms: (sq / samples).sqrt(),
+        exact_rms: (exact_sq / samples).sqrt(),
+    });
 
     let buffer = weight_bytes.max(64 << 20);
     let bandwidth = measure_bandwidth(opts.threads, buffer);
@@ -200,6 +248,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
             0.0
         },
         weight_bytes,
+        truncation_error,
     })
 }
 
@@ -299,6 +348,16 @@ impl BenchReport {
             "bound ratio",
             format!("{:.2} (1 = memory floor)", self.bound_ratio),
         );
+        if let Some(e) = &self.truncation_error {
+            row(
+                &mut s,
+                "truncation error",
+                format!(
+                    "max {:.2e}, rms {:.2e} (exact predictions' rms {:.3})",
+                    e.max_abs, e.rms, e.exact_rms
+                ),
+            );
+        }
         if self.baseline_steps_per_s > 0.0 {
             row(
                 &mut s,

@@ -46,7 +46,13 @@ unsafe impl Sync for Mapping {}
 #[cfg(target_os = "linux")]
 impl Mapping {
     fn new(len: usize) -> Option<Mapping> {
-        let bytes = (len * 4).div_ceil(HUGE_PAGE) * HUGE_PAGE;
+        // Whole small pages only: a last part shorter than 2 MiB stays on small
+        // pages rather than take (and make resident) a whole huge one.
+        // SAFETY: sysconf has no preconditions.
+        let page = usize::try_from(unsafe { libc::sysconf(libc::_SC_PAGESIZE) })
+            .unwrap_or(4096)
+            .max(1);
+        let bytes = (len * 4).div_ceil(page) * page;
         let span = bytes + HUGE_PAGE;
         // SAFETY: an anonymous mapping with no address hint; the result is checked.
         let base = unsafe {

@@ -467,3 +467,37 @@ fn bias_only() {
     );
     assert_eq!(active(&coder, &[]), [0]);
 }
+
+/// The dense layout's column order is a permutation that puts the features an
+/// observation activates in one group, one per tiling, side by side: the
+/// nexting coder's 8 features of a sensor fall within 16 columns, where by
+/// index they span about 7 * 13.
+#[test]
+fn column_order_is_a_permutation_that_clusters_an_observations_features() {
+    let coder = horde::workload::tile_coder();
+    let order = coder
+        .column_order()
+        .expect("a dense coder has a column order");
+    let mut seen = vec![false; coder.len()];
+    for &c in &order {
+        assert!(
+            !std::mem::replace(&mut seen[c as usize], true),
+            "column {c} twice"
+        );
+    }
+    assert!(seen.iter().all(|&s| s));
+    let mut sensors = horde::workload::Sensors::new(5);
+    let mut x = Vec::new();
+    for _ in 0..200 {
+        coder.active(sensors.step(), &mut x);
+        for k in 0..57 {
+            let of_sensor: Vec<u32> = x.iter().copied().filter(|&j| j / 104 == k).collect();
+            assert_eq!(of_sensor.len(), 8);
+            let cols: Vec<u32> = of_sensor.iter().map(|&j| order[j as usize]).collect();
+            let span = cols.iter().max().unwrap() - cols.iter().min().unwrap();
+            let index_span = of_sensor.iter().max().unwrap() - of_sensor.iter().min().unwrap();
+            assert!(span < 16, "sensor {k}: columns {cols:?}");
+            assert!(index_span > 7 * 12, "sensor {k}: indices {of_sensor:?}");
+        }
+    }
+}

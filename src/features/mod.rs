@@ -29,6 +29,15 @@ pub trait FeatureMap: Send + Sync {
     ///
     /// `observation` has [`sensors`](Self::sensors) finite readings; callers check that.
     fn active(&self, observation: &[f64], out: &mut Vec<u32>);
+
+    /// Where a horde keeps each feature's weights: `order[j]` is feature j's
+    /// column, a permutation of `0..len()`. Features often active together
+    /// should get nearby columns, so that a step reads long runs of memory
+    /// rather than scattered ones. `None` (the default) keeps index order.
+    /// Only the storage changes: weights are always reported by feature index.
+    fn column_order(&self) -> Option<Vec<u32>> {
+        None
+    }
 }
 
 /// One-hot coding of a discrete state carried in one sensor (tabular learning).

@@ -460,6 +460,27 @@ impl FeatureMap for TileCoder {
         self.sensors
     }
 
+    /// Dense layout: within each group, the tilings of one tile position side by
+    /// side (position-major, tiling-minor), so the N features an observation
+    /// activates in a group, one per tiling at nearly the same position, lie
+    /// within about 2N columns. The hashed layout has no such order.
+    fn column_order(&self) -> Option<Vec<u32>> {
+        if self.layout != Layout::Dense {
+            return None;
+        }
+        let n = self.tilings as u64;
+        let mut order: Vec<u32> = (0..self.len as u32).collect();
+        for plan in &self.plans {
+            for t in 0..n {
+                for cell in 0..plan.per_tiling {
+                    let index = plan.offset + t * plan.per_tiling + cell;
+                    order[index as usize] = (plan.offset + cell * n + t) as u32;
+                }
+            }
+        }
+        Some(order)
+    }
+
     /// In the hashed layout tiles that collide merge, so fewer than `max_active` indices may come out.
     fn active(&self, observation: &[f64], out: &mut Vec<u32>) {
         debug_assert_eq!(observation.len(), self.sensors, "observation length");

@@ -320,8 +320,12 @@ impl HordeBuilder {
             rupee.push(Rupee::new(id.0, group, n, params));
         }
         let work = groups.iter().map(Group::len).sum::<usize>() * max_active;
+        let stream = FeatureStream::new(self.features);
+        if let Some(why) = stream.order_problem() {
+            return Err(Error::invalid("feature map: column_order", why));
+        }
         Ok(Horde {
-            stream: FeatureStream::new(self.features),
+            stream,
             signals: Vec::with_capacity(groups.len()),
             groups,
             custom,
@@ -371,6 +375,8 @@ struct Fingerprint {
     demons: usize,
     /// Per group: learner, demons, constant gamma and lambda.
     groups: Vec<(String, usize, Option<f64>, Option<f64>)>,
+    /// FNV-1a of the weights' column order (0: index order).
+    columns: u64,
 }
 
 /// Everything a batched horde has learned.
@@ -476,9 +482,10 @@ impl Horde {
     /// A batched demon's weights (None for user-written demons).
     pub fn weights(&self, id: DemonId) -> Option<Vec<f64>> {
         match self.slots.get(id.0)? {
-            Slot::Batched { group, block, slot } => {
-                Some(self.groups[*group].weights(*block, *slot))
-            }
+            Slot::Batched { group, block, slot } => Some(
+                self.stream
+                    .by_feature(self.groups[*group].weights(*block, *slot)),
+            ),
             Slot::Custom(_) => None,
         }
     }
@@ -560,6 +567,11 @@ impl Horde {
                 .into_iter()
                 .map(|g| (format!("{:?}", g.learner), g.demons, g.gamma, g.lambda))
                 .collect(),
+            columns: self.stream.order.as_ref().map_or(0, |order| {
+                order.iter().fold(0xcbf2_9ce4_8422_2325, |h, &c| {
+                    (h ^ u64::from(c)).wrapping_mul(0x0000_0100_0000_01b3)
+                })
+            }),
         }
     }
 
@@ -645,6 +657,7 @@ impl Horde {
         self.steps = state.steps;
         self.stream.started = state.started;
         self.stream.x = state.x;
+        self.stream.recode_columns();
         self.stream.observation = state.observation;
         self.gather();
         Ok(())
@@ -656,7 +669,7 @@ impl Horde {
         self.stream.advance(observation);
         let x = &self.stream.x;
         for g in &mut self.groups {
-            g.start(x);
+            g.start(&self.stream.cols);
         }
         for (_, d) in &mut self.custom {
             d.start(x, observation);
@@ -761,12 +774,14 @@ impl Horde {
             self.signals.push(s);
         }
         let (x, x_next) = (&self.stream.x, &self.stream.x_next);
+        // The groups work in weight columns; user demons see feature indices.
+        let (cols, cols_next) = (&self.stream.cols, &self.stream.cols_next);
         let input = StepInput {
-            x,
+            x: cols,
             lambda: 0.0,
             step: self.steps,
             ude_rate: self.ude_rate,
-            x_next,
+            x_next: cols_next,
             active_now: x.len(),
             observation,
             gamma: 0.0,
@@ -784,7 +799,7 @@ impl Horde {
         };
         // A group plans its step (its shared trace) and then runs its blocks.
         let step_group = |(g, sig): (&mut Group, &Signals), parallel: bool| {
-            g.prepare(x, x_next, *sig);
+            g.prepare(cols, cols_next, *sig);
             let (view, blocks) = g.split();
             let input = StepInput {
                 gamma: sig.gamma,
@@ -799,7 +814,7 @@ impl Horde {
         };
         if let Some(between) = between {
             for (g, sig) in groups.iter_mut().zip(signals) {
-                g.prepare(x, x_next, *sig);
+                g.prepare(cols, cols_next, *sig);
                 let (view, blocks) = g.split();
                 let input = StepInput {
                     gamma: sig.gamma,

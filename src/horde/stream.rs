@@ -13,17 +13,68 @@ pub(crate) struct FeatureStream {
     /// The observation S_t behind x_t.
     pub observation: Vec<f64>,
     pub started: bool,
+    /// The weights' column of each feature (`FeatureMap::column_order`); None: its index.
+    pub order: Option<Vec<u32>>,
+    /// x_t and x_{t+1} as sorted weight columns: what the groups read and write.
+    pub cols: Vec<u32>,
+    pub cols_next: Vec<u32>,
 }
 
 impl FeatureStream {
     pub fn new(map: Box<dyn FeatureMap>) -> Self {
         let cap = map.max_active();
+        let order = map.column_order();
         FeatureStream {
             map,
             x: Vec::with_capacity(cap),
             x_next: Vec::with_capacity(cap),
             observation: Vec::new(),
             started: false,
+            order,
+            cols: Vec::with_capacity(cap),
+            cols_next: Vec::with_capacity(cap),
+        }
+    }
+
+    /// Why the feature map's column order is not a permutation of its features, if it is not.
+    pub fn order_problem(&self) -> Option<String> {
+        let order = self.order.as_ref()?;
+        let n = self.map.len();
+        if order.len() != n {
+            return Some(format!("{} columns for {n} features", order.len()));
+        }
+        let mut seen = vec![false; n];
+        for &c in order {
+            match seen.get_mut(c as usize) {
+                Some(s) if !*s => *s = true,
+                _ => return Some(format!("column {c} is out of range or given twice")),
+            }
+        }
+        None
+    }
+
+    /// Writes the sorted columns of the features `x`.
+    fn columns(order: Option<&[u32]>, x: &[u32], out: &mut Vec<u32>) {
+        out.clear();
+        match order {
+            None => out.extend_from_slice(x),
+            Some(order) => {
+                out.extend(x.iter().map(|&j| order[j as usize]));
+                out.sort_unstable();
+            }
+        }
+    }
+
+    /// Recomputes the columns of x_t (after x_t was restored from a checkpoint).
+    pub fn recode_columns(&mut self) {
+        Self::columns(self.order.as_deref(), &self.x, &mut self.cols);
+    }
+
+    /// A weight vector in column order, by feature index.
+    pub fn by_feature(&self, w: Vec<f64>) -> Vec<f64> {
+        match &self.order {
+            None => w,
+            Some(order) => order.iter().map(|&c| w[c as usize]).collect(),
         }
     }
 
@@ -41,12 +92,14 @@ impl FeatureStream {
             return Err(Error::NonFiniteSensor { sensor, value });
         }
         self.map.active(observation, &mut self.x_next);
+        Self::columns(self.order.as_deref(), &self.x_next, &mut self.cols_next);
         Ok(())
     }
 
     /// Makes x_{t+1} (and its observation) the current features.
     pub fn advance(&mut self, observation: &[f64]) {
         std::mem::swap(&mut self.x, &mut self.x_next);
+        std::mem::swap(&mut self.cols, &mut self.cols_next);
         self.observation.clear();
         self.observation.extend_from_slice(observation);
         self.started = true;

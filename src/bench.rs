@@ -96,6 +96,9 @@ pub struct BenchReport {
     pub speedup_vs_baseline: f64,
     /// Bytes of weights the horde holds.
     pub weight_bytes: usize,
+    /// Peak resident memory of the process while the horde was built and run
+    /// (before the bandwidth buffer; Linux, 0 elsewhere).
+    pub peak_resident_bytes: u64,
     /// For a truncating method, its predictions against the exact method's
     /// on the same stream (an exact twin run beside it, untimed).
     pub truncation_error: Option<TruncationError>,
@@ -136,6 +139,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
             "--demons and --steps must be at least 1",
         ));
     }
+    reset_peak_resident();
     let mut horde = nexting_horde(opts.demons, opts.seed, opts.threads, opts.method)?;
     let truncates = matches!(opts.method, TraceMethod::Direct { threshold } if threshold > 0.0);
     let mut exact = if truncates {
@@ -206,6 +210,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .map(|(g, &n)| n / opts.steps as f64 * g.demons as f64)
         .sum::<f64>()
         / demons_total.max(1) as f64;
+    let peak = peak_resident_bytes();
     drop(horde);
     drop(exact);
     let samples = (opts.steps * opts.demons) as f64;
@@ -248,6 +253,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
             0.0
         },
         weight_bytes,
+        peak_resident_bytes: peak,
         truncation_error,
     })
 }
@@ -478,10 +484,15 @@ pub struct SweepRow {
     pub demon_updates_per_s: f64,
     /// Median step / (floor bytes / bandwidth) on all threads.
     pub bound_ratio: f64,
-    /// Peak resident memory of the process divided by the weights' bytes.
+    /// Peak resident memory while the horde was built and run, divided by its weights' bytes.
     pub peak_memory_ratio: f64,
     /// Steps per second on all threads divided by those on one.
     pub speedup_over_one_thread: f64,
+}
+
+/// Starts the peak resident memory afresh from the current (Linux; a no-op elsewhere).
+fn reset_peak_resident() {
+    let _ = std::fs::write("/proc/self/clear_refs", "5");
 }
 
 /// Peak resident memory of this process (Linux; 0 elsewhere).
@@ -527,7 +538,7 @@ pub fn sweep(opts: &BenchOptions) -> Result<Vec<SweepRow>> {
             steps_per_s: all.steps_per_s,
             demon_updates_per_s: all.demon_updates_per_s,
             bound_ratio: all.bound_ratio,
-            peak_memory_ratio: peak_resident_bytes() as f64 / all.weight_bytes as f64,
+            peak_memory_ratio: all.peak_resident_bytes as f64 / all.weight_bytes as f64,
             speedup_over_one_thread: all.steps_per_s / one.steps_per_s,
         });
     }

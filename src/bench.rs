@@ -380,27 +380,6 @@ impl BenchReport {
     }
 }
 
-/// What a soak run found.
-#[derive(Clone, Debug, Serialize)]
-pub struct SoakReport {
-    /// Demons.
-    pub demons: usize,
-    /// Steps run.
-    pub steps: u64,
-    /// Resident memory after the warm-up (the end of the first round trip, or 1,000 steps).
-    pub rss_start_bytes: u64,
-    /// Resident memory at the end.
-    pub rss_end_bytes: u64,
-    /// (end - start) / start, percent.
-    pub rss_growth_percent: f64,
-    /// Demons flagged non-finite, plus non-finite predictions at the end.
-    pub nonfinite: usize,
-    /// Checkpoint saves that were loaded back into a second horde.
-    pub round_trips: u64,
-    /// Whether every reloaded horde predicted bit for bit what the running one did.
-    pub round_trips_identical: bool,
-}
-
 /// Resident memory of this process (Linux; 0 elsewhere).
 pub fn resident_bytes() -> u64 {
     std::fs::read_to_string("/proc/self/status")
@@ -411,66 +390,6 @@ pub fn resident_bytes() -> u64 {
                 .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
         })
         .map_or(0, |kib| kib * 1024)
-}
-
-/// Runs the nexting horde for `steps` steps; every `every` steps it saves a
-/// checkpoint to `path`, loads it into a second horde and checks that both
-/// predict the same, bit for bit.
-pub fn soak(demons: usize, steps: u64, every: u64, path: &std::path::Path) -> Result<SoakReport> {
-    if every == 0 {
-        return Err(Error::invalid("--every", "must be at least 1"));
-    }
-    let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let mut horde = nexting_horde(demons, 1, threads, TraceMethod::default())?;
-    let mut twin = nexting_horde(demons, 1, 1, TraceMethod::default())?;
-    let mut sensors = workload::Sensors::new(1);
-    horde.start(sensors.values())?;
-    // Memory counts from the end of the first round trip: by then both hordes'
-    // weights and the encoding buffers have been touched once.
-    let warm_up = if steps >= every {
-        every
-    } else {
-        steps.min(1_000)
-    };
-    let (mut rss_start, mut round_trips, mut identical) = (0, 0, true);
-    for t in 1..=steps {
-        horde.step(sensors.step(), false)?;
-        if t % every == 0 {
-            horde.save_checkpoint(path)?;
-            twin.load_checkpoint(path)?;
-            identical &= horde
-                .predictions()
-                .iter()
-                .zip(twin.predictions())
-                .all(|(a, b)| a.to_bits() == b.to_bits());
-            round_trips += 1;
-        }
-        if t == warm_up {
-            rss_start = resident_bytes();
-        }
-    }
-    let rss_end = resident_bytes();
-    let _ = std::fs::remove_file(path);
-    let nonfinite = horde.nonfinite().len()
-        + horde
-            .predictions()
-            .iter()
-            .filter(|p| !p.is_finite())
-            .count();
-    Ok(SoakReport {
-        demons,
-        steps,
-        rss_start_bytes: rss_start,
-        rss_end_bytes: rss_end,
-        rss_growth_percent: if rss_start > 0 {
-            (rss_end as f64 - rss_start as f64) / rss_start as f64 * 100.0
-        } else {
-            0.0
-        },
-        nonfinite,
-        round_trips,
-        round_trips_identical: identical,
-    })
 }
 
 /// One row of `horde bench --sweep`.

@@ -53,6 +53,7 @@ pub mod learn;
 pub mod preset;
 pub mod question;
 pub mod schedule;
+pub mod soak;
 pub mod workload;
 
 pub use error::{Error, Result};

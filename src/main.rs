@@ -53,6 +53,9 @@ struct SoakArgs {
     /// Where the checkpoints go (default: the system's temporary directory).
     #[arg(long)]
     checkpoint: Option<std::path::PathBuf>,
+    /// Threads of the horde's step (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
     /// One JSON line instead of text.
     #[arg(long)]
     json: bool,
@@ -395,27 +398,20 @@ fn run(cli: Cli) -> horde::Result<()> {
         }
         Command::Learn(a) => learn(&a),
         Command::Soak(a) => {
-            let path = a.checkpoint.clone().unwrap_or_else(|| {
-                std::env::temp_dir().join(format!("horde-soak-{}.ckpt", std::process::id()))
-            });
-            let report = horde::bench::soak(a.demons, a.steps, a.every, &path)?;
+            let mut opts = horde::soak::SoakOptions::new(a.steps, a.every);
+            opts.demons = a.demons;
+            opts.threads = a.threads.unwrap_or(opts.threads);
+            if let Some(p) = &a.checkpoint {
+                opts.checkpoint = p.clone();
+            }
+            let report = horde::soak::soak(&opts)?;
             if a.json {
                 println!(
                     "{}",
                     serde_json::to_string(&report).expect("a report serialises")
                 );
             } else {
-                println!(
-                    "{} steps of {} demons: resident memory {:.1} MiB after warm-up, {:.1} MiB at the end ({:+.2}%); {} non-finite values; {} checkpoint round trips, all identical: {}",
-                    report.steps,
-                    report.demons,
-                    report.rss_start_bytes as f64 / (1u64 << 20) as f64,
-                    report.rss_end_bytes as f64 / (1u64 << 20) as f64,
-                    report.rss_growth_percent,
-                    report.nonfinite,
-                    report.round_trips,
-                    report.round_trips_identical
-                );
+                println!("{}", report.line());
             }
             Ok(())
         }

@@ -137,6 +137,60 @@ impl Demon for GqDemon {
     fn actions(&self) -> usize {
         self.q.len()
     }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::checkpoint::to_bytes(&GqState {
+            learner: self.learner.clone(),
+            q: self.q.clone(),
+            pi: self.pi.clone(),
+            trace_decay: self.trace_decay,
+            value: self.value,
+        })
+        .ok()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        let what = || format!("control demon '{}'", self.name);
+        let s: GqState = crate::checkpoint::from_bytes(state)
+            .map_err(|e| Error::invalid(what(), e.to_string()))?;
+        let (l, mine) = (&s.learner, &self.learner);
+        let n = mine.w.len();
+        let fits = l.state_features() == mine.state_features()
+            && l.actions() == mine.actions()
+            && l.w.len() == n
+            && l.h.len() == n
+            && l.e.len() == n
+            && s.q.len() == self.q.len()
+            && s.pi.len() == self.pi.len();
+        if !fits {
+            return Err(Error::invalid(
+                what(),
+                format!(
+                    "the saved state is for {} actions over {} features, this demon has {} over {}",
+                    l.actions(),
+                    l.state_features(),
+                    mine.actions(),
+                    mine.state_features()
+                ),
+            ));
+        }
+        self.learner = s.learner;
+        self.q = s.q;
+        self.pi = s.pi;
+        self.trace_decay = s.trace_decay;
+        self.value = s.value;
+        Ok(())
+    }
+}
+
+/// What a [`GqDemon`] saves: its learner and the values it last read.
+#[derive(serde::Serialize, serde::Deserialize)]
+struct GqState {
+    learner: GqLambda,
+    q: Vec<f64>,
+    pi: Vec<f64>,
+    trace_decay: f64,
+    value: f64,
 }
 
 /// Checks a control demon's action exists (used when the agent reports one).

@@ -6,8 +6,10 @@
 //! per-demon reference implementation of a [`DemonSpec`] written this way:
 //! its own dense weights and trace, equations line by line.
 
+use serde::{Deserialize, Serialize};
+
 use super::DemonSpec;
-use crate::error::Result;
+use crate::error::{Error, Result};
 use crate::learn::{
     AutostepParams, AutostepTd, GtdLambda, Learner, OffPolicySignals, StepSize, TdLambda,
     TransitionSignals, TrueOnlineTd,
@@ -54,9 +56,33 @@ pub trait Demon: Send {
     fn actions(&self) -> usize {
         0
     }
+
+    /// Everything the demon has learned (weights, traces, step-size state),
+    /// as bytes for a checkpoint; [`checkpoint::to_bytes`](crate::checkpoint::to_bytes)
+    /// encodes any serde value.
+    ///
+    /// The default, `None`, says the demon cannot be saved: a horde holding it
+    /// refuses to save, with an error naming it, and writes nothing.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Takes over a state [`save_state`](Self::save_state) returned. A state
+    /// this demon cannot take (another kind of demon, another shape, damaged
+    /// bytes) must be refused with an error, leaving the demon as it was; the
+    /// horde then puts back every demon it had already loaded.
+    ///
+    /// The default refuses every state.
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        let _ = state;
+        Err(Error::invalid(
+            format!("demon '{}'", self.name()),
+            "cannot load a saved state (it does not implement Demon::load_state)",
+        ))
+    }
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 enum PlainLearner {
     Td(TdLambda),
     TrueOnline(TrueOnlineTd),
@@ -203,5 +229,78 @@ impl Demon for PlainDemon {
 
     fn prediction(&self) -> f64 {
         self.prediction
+    }
+
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::checkpoint::to_bytes(&PlainState {
+            learner: self.learner.clone(),
+            trace_decay: self.trace_decay,
+            alpha: self.alpha,
+            prediction: self.prediction,
+        })
+        .ok()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        let what = || format!("demon '{}'", self.spec.name);
+        let s: PlainState = crate::checkpoint::from_bytes(state)
+            .map_err(|e| Error::invalid(what(), e.to_string()))?;
+        if let Some(why) = self.learner.mismatch(&s.learner) {
+            return Err(Error::invalid(what(), why));
+        }
+        self.learner = s.learner;
+        self.trace_decay = s.trace_decay;
+        self.alpha = s.alpha;
+        self.prediction = s.prediction;
+        Ok(())
+    }
+}
+
+/// What a [`PlainDemon`] saves.
+#[derive(Serialize, Deserialize)]
+struct PlainState {
+    learner: PlainLearner,
+    trace_decay: f64,
+    alpha: f64,
+    prediction: f64,
+}
+
+impl PlainLearner {
+    fn kind(&self) -> &'static str {
+        match self {
+            PlainLearner::Td(_) => "TD(lambda)",
+            PlainLearner::TrueOnline(_) => "true online TD(lambda)",
+            PlainLearner::Gtd(_) => "GTD(lambda)",
+            PlainLearner::Autostep(_) => "Autostep TD(lambda)",
+        }
+    }
+
+    /// Why `other` cannot be this learner's state, if it cannot.
+    fn mismatch(&self, other: &PlainLearner) -> Option<String> {
+        let fits = match (self, other) {
+            (PlainLearner::Td(a), PlainLearner::Td(b)) => {
+                a.trace == b.trace && a.w.len() == b.w.len() && a.e.len() == b.e.len()
+            }
+            (PlainLearner::TrueOnline(a), PlainLearner::TrueOnline(b)) => {
+                a.w.len() == b.w.len() && a.e.len() == b.e.len()
+            }
+            (PlainLearner::Gtd(a), PlainLearner::Gtd(b)) => {
+                a.w.len() == b.w.len() && a.h.len() == b.h.len() && a.e.len() == b.e.len()
+            }
+            (PlainLearner::Autostep(a), PlainLearner::Autostep(b)) => a.same_shape(b),
+            _ => {
+                return Some(format!(
+                    "the saved state is a {} demon's, this demon learns by {}",
+                    other.kind(),
+                    self.kind()
+                ));
+            }
+        };
+        (!fits).then(|| {
+            format!(
+                "the saved {} state has another feature count, trace or parameters than this demon's",
+                self.kind()
+            )
+        })
     }
 }

@@ -24,6 +24,7 @@ pub use custom::{Demon, PlainDemon, Transition};
 pub use group::TraceMethod;
 pub use reference::ReferenceHorde;
 pub use rupee::RupeeParams;
+pub use stream::SensorPolicy;
 
 use rayon::prelude::*;
 
@@ -33,7 +34,7 @@ use crate::learn::{Answer, Learner, Trace};
 use crate::question::{ActionTaken, Question};
 use group::{Group, GroupKey, Member, Signals, StepInput};
 use rupee::Rupee;
-use stream::{FeatureStream, check_signal};
+use stream::{FeatureStream, check_signal, first_nonfinite};
 
 /// A declarative demon: a question, an answer, and a name for reports.
 #[derive(Clone, Debug)]
@@ -118,6 +119,7 @@ pub struct HordeBuilder {
     block_demons: Option<usize>,
     ude_rate: f64,
     rupee: Vec<(DemonId, RupeeParams)>,
+    sensor_policy: SensorPolicy,
 }
 
 impl HordeBuilder {
@@ -179,6 +181,13 @@ impl HordeBuilder {
     /// Rate of the exponential averages behind UDE (default 0.01, about the last 100 steps).
     pub fn ude_rate(mut self, rate: f64) -> Self {
         self.ude_rate = rate;
+        self
+    }
+
+    /// What to do with an observation holding a NaN or infinite reading
+    /// (default [`SensorPolicy::Reject`]: the step is refused with an error).
+    pub fn sensor_policy(mut self, policy: SensorPolicy) -> Self {
+        self.sensor_policy = policy;
         self
     }
 
@@ -340,6 +349,9 @@ impl HordeBuilder {
             actions,
             rupee,
             coding_ns: 0,
+            sensor_policy: self.sensor_policy,
+            skipped: 0,
+            awaiting: false,
         })
     }
 }
@@ -365,6 +377,11 @@ pub struct Horde {
     rupee: Vec<Rupee>,
     /// Nanoseconds the latest step spent coding features.
     coding_ns: u64,
+    sensor_policy: SensorPolicy,
+    /// Observations skipped for a non-finite reading.
+    skipped: u64,
+    /// A skipped observation broke the stream: the next finite one restarts it.
+    awaiting: bool,
 }
 
 /// What identifies a horde's shape: a checkpoint loads only into a horde with the same.
@@ -377,19 +394,59 @@ struct Fingerprint {
     groups: Vec<(String, usize, Option<f64>, Option<f64>)>,
     /// FNV-1a of the weights' column order (0: index order).
     columns: u64,
+    /// Per user-written or control demon: its id, name and actions.
+    custom: Vec<(usize, String, usize)>,
 }
 
-/// Everything a batched horde has learned.
+/// What a checkpoint file holds; it comes first in the payload.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub(crate) enum Contents {
+    /// A horde ([`Horde::save_checkpoint`]).
+    Horde,
+    /// An agent: its controller, then its horde.
+    Agent,
+}
+
+impl Contents {
+    /// Reads the first value of a checkpoint and checks it is `self`.
+    pub(crate) fn expect(self, r: &mut crate::checkpoint::Reader) -> Result<()> {
+        let got: Contents = r.take()?;
+        if got == self {
+            return Ok(());
+        }
+        let name = |c: Contents| match c {
+            Contents::Horde => "a horde",
+            Contents::Agent => "an agent",
+        };
+        Err(Error::Checkpoint {
+            path: r.path().to_path_buf(),
+            why: format!(
+                "holds {}, not {}: load it with the matching load_checkpoint",
+                name(got),
+                name(self)
+            ),
+        })
+    }
+}
+
+/// The horde's state apart from its groups' weights, which follow it in the
+/// file group by group, so that no copy of the whole horde is ever held.
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
-struct HordeState {
+pub(crate) struct HordeHead {
     fingerprint: Fingerprint,
     steps: u64,
     started: bool,
+    awaiting: bool,
+    skipped: u64,
     x: Vec<u32>,
     observation: Vec<f64>,
-    groups: Vec<group::GroupState>,
     rupee: Vec<Rupee>,
+    /// Each user-written or control demon's own state, in the order they were added.
+    custom: Vec<Vec<u8>>,
 }
+
+/// Custom demons' states from before a load, to put back if a later part of it fails.
+pub(crate) struct Undo(Vec<(usize, Vec<u8>)>);
 
 /// What a demon's recent TD errors say about its learning.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
@@ -418,6 +475,7 @@ impl Horde {
             block_demons: None,
             ude_rate: 0.01,
             rupee: Vec::new(),
+            sensor_policy: SensorPolicy::default(),
         }
     }
 
@@ -557,6 +615,16 @@ impl Horde {
             .collect()
     }
 
+    /// What the step does with a NaN or infinite reading.
+    pub fn sensor_policy(&self) -> SensorPolicy {
+        self.sensor_policy
+    }
+
+    /// Observations skipped for a NaN or infinite reading ([`SensorPolicy::Skip`]).
+    pub fn skipped_observations(&self) -> u64 {
+        self.skipped
+    }
+
     fn fingerprint(&self) -> Fingerprint {
         Fingerprint {
             features: self.stream.map.len(),
@@ -572,99 +640,261 @@ impl Horde {
                     (h ^ u64::from(c)).wrapping_mul(0x0000_0100_0000_01b3)
                 })
             }),
+            custom: self
+                .custom
+                .iter()
+                .map(|(id, d)| (*id, d.name().to_string(), d.actions()))
+                .collect(),
         }
     }
 
-    /// Saves everything the horde has learned (weights, traces, step-size and
-    /// diagnostic state, its place in the stream) to `path`, atomically: the
+    /// Saves everything the horde has learned to `path`, atomically: the
+    /// weights and traces of every demon (batched, Autostep, control and
+    /// user-written), step-size and diagnostic state, RUPEE monitors, the
+    /// count of skipped observations and the horde's place in the stream. The
     /// previous file at `path` survives a failed or interrupted write.
     ///
-    /// User-written and control demons keep their own state; a horde with any
-    /// is refused rather than half saved.
+    /// The state is streamed to the file one trace-sharing group at a time,
+    /// so saving needs at most one group's worth of extra memory.
+    ///
+    /// A user-written demon that cannot save its state
+    /// ([`Demon::save_state`] returns `None`) makes the save fail with an
+    /// error naming it, before anything is written.
     pub fn save_checkpoint(&self, path: impl AsRef<std::path::Path>) -> Result<()> {
         let path = path.as_ref();
-        if !self.custom.is_empty() {
-            return Err(Error::Checkpoint {
-                path: path.to_path_buf(),
-                why: format!(
-                    "the horde has {} user-written or control demons, whose state only they can save",
-                    self.custom.len()
-                ),
-            });
-        }
-        let state = HordeState {
-            fingerprint: self.fingerprint(),
-            steps: self.steps,
-            started: self.stream.started,
-            x: self.stream.x.clone(),
-            observation: self.stream.observation.clone(),
-            groups: self.groups.iter().map(Group::export).collect(),
-            rupee: self.rupee.clone(),
-        };
-        crate::checkpoint::save(path, &state)
+        let head = self.checkpoint_head(path)?;
+        let mut w = crate::checkpoint::Writer::create(path)?;
+        w.put(&Contents::Horde)?;
+        self.write_checkpoint(&mut w, &head)?;
+        w.finish()
     }
 
     /// Replaces what the horde has learned with a checkpoint made by a horde
-    /// of the same shape. A corrupt, truncated, wrong-version or wrong-shape
-    /// file is refused with an error and the horde is left untouched.
+    /// of the same shape (features, sensors, groups, demons and their kinds).
+    /// A corrupt, truncated, wrong-version or wrong-shape file, or a demon
+    /// that refuses its saved state, is refused with an error naming the file
+    /// and the horde is left untouched.
+    ///
+    /// The file is checked whole (checksum) and then decoded twice, one
+    /// group at a time: once to check every part fits, once to copy it into
+    /// the horde's own buffers, so that loading holds at most one group's
+    /// state beside the horde.
     pub fn load_checkpoint(&mut self, path: impl AsRef<std::path::Path>) -> Result<()> {
-        let path = path.as_ref();
+        let mut r = crate::checkpoint::Reader::open(path)?;
+        Contents::Horde.expect(&mut r)?;
+        let head = self.check_checkpoint(&mut r)?;
+        r.finish()?;
+        self.load_custom(&head, r.path())?;
+        r.rewind()?;
+        Contents::Horde.expect(&mut r)?;
+        self.import_checkpoint(&mut r, head)
+    }
+
+    /// The head of a checkpoint of this horde, with every custom demon's state;
+    /// refuses (naming the demon) if one cannot save.
+    pub(crate) fn checkpoint_head(&self, path: &std::path::Path) -> Result<HordeHead> {
+        let mut custom = Vec::with_capacity(self.custom.len());
+        for (id, d) in &self.custom {
+            let Some(state) = d.save_state() else {
+                return Err(Error::Checkpoint {
+                    path: path.to_path_buf(),
+                    why: format!(
+                        "demon {id} ('{}') cannot save its state (its type does not implement \
+                         Demon::save_state and Demon::load_state); nothing was written",
+                        d.name()
+                    ),
+                });
+            };
+            custom.push(state);
+        }
+        Ok(HordeHead {
+            fingerprint: self.fingerprint(),
+            steps: self.steps,
+            started: self.stream.started,
+            awaiting: self.awaiting,
+            skipped: self.skipped,
+            x: self.stream.x.clone(),
+            observation: self.stream.observation.clone(),
+            rupee: self.rupee.clone(),
+            custom,
+        })
+    }
+
+    /// Writes `head`, then each group's state, one group at a time.
+    pub(crate) fn write_checkpoint(
+        &self,
+        w: &mut crate::checkpoint::Writer,
+        head: &HordeHead,
+    ) -> Result<()> {
+        w.put(head)?;
+        for g in &self.groups {
+            w.put(&g.export())?;
+        }
+        Ok(())
+    }
+
+    /// Reads a head and every group's state from `r`, checking each fits this
+    /// horde; changes nothing. Returns the head.
+    pub(crate) fn check_checkpoint(&self, r: &mut crate::checkpoint::Reader) -> Result<HordeHead> {
+        let path = r.path().to_path_buf();
         let refuse = |why: String| Error::Checkpoint {
-            path: path.to_path_buf(),
+            path: path.clone(),
             why,
         };
-        let state: HordeState = crate::checkpoint::load(path)?;
-        let mine = self.fingerprint();
-        if state.fingerprint != mine {
+        let head: HordeHead = r.take()?;
+        let (theirs, mine) = (&head.fingerprint, self.fingerprint());
+        if theirs.features != mine.features
+            || theirs.sensors != mine.sensors
+            || theirs.demons != mine.demons
+            || theirs.groups != mine.groups
+            || theirs.columns != mine.columns
+        {
             return Err(refuse(format!(
                 "made by another horde ({} demons in {} groups over {} features; this one has {} in {} over {})",
-                state.fingerprint.demons,
-                state.fingerprint.groups.len(),
-                state.fingerprint.features,
+                theirs.demons,
+                theirs.groups.len(),
+                theirs.features,
                 mine.demons,
                 mine.groups.len(),
                 mine.features
             )));
         }
-        if let Some(why) = self
-            .groups
-            .iter()
-            .zip(&state.groups)
-            .find_map(|(g, s)| g.mismatch(s))
-        {
-            return Err(refuse(why));
+        if theirs.custom != mine.custom || head.custom.len() != self.custom.len() {
+            let show = |c: &[(usize, String, usize)]| {
+                c.iter()
+                    .map(|(id, name, _)| format!("{id} '{name}'"))
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            return Err(refuse(format!(
+                "made by a horde with other user-written or control demons (it has [{}], this one [{}])",
+                show(&theirs.custom),
+                show(&mine.custom)
+            )));
         }
         let n = self.stream.map.len();
         let sensors = self.stream.map.sensors();
-        let monitors_match = state.rupee.len() == self.rupee.len()
-            && state
-                .rupee
-                .iter()
-                .zip(&self.rupee)
-                .all(|(a, b)| a.demon == b.demon && a.group == b.group && a.features() == n);
+        let monitors_match = head.rupee.len() == self.rupee.len()
+            && head.rupee.iter().zip(&self.rupee).all(|(a, b)| b.fits(a));
+        let sorted = head.x.windows(2).all(|w| w[0] < w[1]);
         if !monitors_match
-            || state.x.iter().any(|&j| j as usize >= n)
-            || (state.started && state.observation.len() != sensors)
+            || !sorted
+            || head.x.iter().any(|&j| j as usize >= n)
+            || (head.started && head.observation.len() != sensors)
         {
             return Err(refuse(
                 "state that does not fit this horde's features, sensors or RUPEE monitors".into(),
             ));
         }
-        for (g, s) in self.groups.iter_mut().zip(state.groups) {
-            g.import(s);
+        for (k, g) in self.groups.iter().enumerate() {
+            let state: group::GroupState = r.take()?;
+            if let Some(why) = g.mismatch(&state) {
+                return Err(refuse(format!("group {k}: {why}")));
+            }
         }
-        self.rupee = state.rupee;
-        self.steps = state.steps;
-        self.stream.started = state.started;
-        self.stream.x = state.x;
+        Ok(head)
+    }
+
+    /// Loads each custom demon's state from `head`; if one refuses, puts
+    /// back those already loaded and returns its error. Returns what to put
+    /// back should a later part of the load fail.
+    pub(crate) fn load_custom(&mut self, head: &HordeHead, path: &std::path::Path) -> Result<Undo> {
+        let mut undo = Undo(Vec::with_capacity(self.custom.len()));
+        for (k, state) in head.custom.iter().enumerate() {
+            let (id, d) = &mut self.custom[k];
+            let failed = match d.save_state() {
+                None => Some(format!(
+                    "demon {id} ('{}') cannot save its current state, so a failed load could not be undone",
+                    d.name()
+                )),
+                Some(before) => match d.load_state(state) {
+                    Ok(()) => {
+                        undo.0.push((k, before));
+                        None
+                    }
+                    Err(e) => Some(format!("demon {id}: {e}")),
+                },
+            };
+            if let Some(why) = failed {
+                self.undo_custom(undo);
+                return Err(Error::Checkpoint {
+                    path: path.to_path_buf(),
+                    why,
+                });
+            }
+        }
+        Ok(undo)
+    }
+
+    /// Puts back custom demons' states saved by [`load_custom`](Self::load_custom).
+    pub(crate) fn undo_custom(&mut self, undo: Undo) {
+        for (k, before) in undo.0 {
+            // The demon saved this state itself a moment ago.
+            let _ = self.custom[k].1.load_state(&before);
+        }
+        self.gather();
+    }
+
+    /// Reads a head and every group's state again (checked by
+    /// [`check_checkpoint`](Self::check_checkpoint)) and copies the groups
+    /// into the horde's own buffers, one at a time; then takes the head over.
+    pub(crate) fn import_checkpoint(
+        &mut self,
+        r: &mut crate::checkpoint::Reader,
+        head: HordeHead,
+    ) -> Result<()> {
+        let path = r.path().to_path_buf();
+        let changed = |e: Error| Error::Checkpoint {
+            path: path.clone(),
+            why: format!("changed while it was being loaded ({e}); the horde may be partly loaded"),
+        };
+        let _: HordeHead = r.take().map_err(changed)?;
+        for g in &mut self.groups {
+            let state: group::GroupState = r.take().map_err(changed)?;
+            if let Some(why) = g.mismatch(&state) {
+                return Err(changed(Error::invalid("group", why)));
+            }
+            g.import(state);
+        }
+        self.rupee = head.rupee;
+        self.steps = head.steps;
+        self.awaiting = head.awaiting;
+        self.skipped = head.skipped;
+        self.stream.started = head.started;
+        self.stream.x = head.x;
         self.stream.recode_columns();
-        self.stream.observation = state.observation;
+        self.stream.observation = head.observation;
         self.gather();
         Ok(())
     }
 
     /// Begins an episode (or the stream) at `observation`, without learning.
+    ///
+    /// Under [`SensorPolicy::Skip`] an observation with a NaN or infinite
+    /// reading is skipped, and the next finite one begins the episode.
     pub fn start(&mut self, observation: &[f64]) -> Result<()> {
+        if self.skip_nonfinite(observation)? {
+            return Ok(());
+        }
+        self.restart(observation)
+    }
+
+    /// Under [`SensorPolicy::Skip`], counts and skips an observation with a
+    /// non-finite reading (returns true); a wrong length is an error under either policy.
+    fn skip_nonfinite(&mut self, observation: &[f64]) -> Result<bool> {
+        if self.sensor_policy != SensorPolicy::Skip {
+            return Ok(false);
+        }
+        self.stream.check_length(observation)?;
+        if first_nonfinite(observation).is_none() {
+            return Ok(false);
+        }
+        self.skipped += 1;
+        self.awaiting = true;
+        Ok(true)
+    }
+
+    fn restart(&mut self, observation: &[f64]) -> Result<()> {
         self.stream.next(observation)?;
         self.stream.advance(observation);
         let x = &self.stream.x;
@@ -677,6 +907,7 @@ impl Horde {
         for r in &mut self.rupee {
             r.start();
         }
+        self.awaiting = false;
         self.gather();
         Ok(())
     }
@@ -687,8 +918,11 @@ impl Horde {
     /// traces were reset by the zero continuation.
     ///
     /// The observation is checked first: a wrong length, a NaN or infinite
-    /// reading, or a state-dependent gamma or lambda outside [0, 1] refuses the
-    /// step with an error and changes nothing.
+    /// reading (under the default [`SensorPolicy::Reject`]), or a
+    /// state-dependent gamma or lambda outside [0, 1] refuses the step with
+    /// an error and changes nothing. Under [`SensorPolicy::Skip`] a NaN or
+    /// infinite reading skips the step instead, and the next finite
+    /// observation begins a new episode without learning.
     pub fn step(&mut self, observation: &[f64], terminal: bool) -> Result<()> {
         self.learn(None, observation, terminal)
     }
@@ -739,7 +973,15 @@ impl Horde {
         terminal: bool,
         between: Option<&mut dyn FnMut()>,
     ) -> Result<()> {
-        self.stream.check_started()?;
+        if !self.awaiting {
+            self.stream.check_started()?;
+        }
+        if self.skip_nonfinite(observation)? {
+            return Ok(());
+        }
+        if self.awaiting {
+            return self.restart(observation);
+        }
         let coding = std::time::Instant::now();
         self.stream.next(observation)?;
         self.coding_ns = coding.elapsed().as_nanos() as u64;

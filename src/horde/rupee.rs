@@ -78,6 +78,18 @@ impl Rupee {
         self.e.len()
     }
 
+    /// Whether `saved` is a state of this monitor: same demon, group,
+    /// parameters and feature count in every vector.
+    pub fn fits(&self, saved: &Rupee) -> bool {
+        let n = self.features();
+        saved.demon == self.demon
+            && saved.group == self.group
+            && saved.params == self.params
+            && saved.e.len() == n
+            && saved.h.len() == n
+            && saved.e_bar.len() == n
+    }
+
     /// Forgets the trace at an episode's start.
     pub fn start(&mut self) {
         self.e.iter_mut().for_each(|e| *e = 0.0);

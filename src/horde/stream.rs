@@ -78,20 +78,37 @@ impl FeatureStream {
         }
     }
 
-    /// Checks `observation` (length, finiteness) and codes it into `x_next`.
-    pub fn next(&mut self, observation: &[f64]) -> Result<()> {
+    /// Checks the observation has one reading per sensor.
+    pub fn check_length(&self, observation: &[f64]) -> Result<()> {
         let expected = self.map.sensors();
-        if observation.len() != expected {
-            return Err(Error::ObservationLength {
+        if observation.len() == expected {
+            Ok(())
+        } else {
+            Err(Error::ObservationLength {
                 got: observation.len(),
                 expected,
-            });
+            })
         }
-        if let Some((sensor, &value)) = observation.iter().enumerate().find(|(_, v)| !v.is_finite())
-        {
+    }
+
+    /// Checks `observation` (length, finiteness), codes it into `x_next` and
+    /// checks what the feature map wrote (sorted, no repeats, in range).
+    pub fn next(&mut self, observation: &[f64]) -> Result<()> {
+        self.check_length(observation)?;
+        if let Some((sensor, value)) = first_nonfinite(observation) {
             return Err(Error::NonFiniteSensor { sensor, value });
         }
         self.map.active(observation, &mut self.x_next);
+        let n = self.map.len();
+        let sorted = self.x_next.windows(2).all(|w| w[0] < w[1]);
+        if !sorted || self.x_next.last().is_some_and(|&j| j as usize >= n) {
+            return Err(Error::invalid(
+                "feature map",
+                format!(
+                    "wrote active indices that are not sorted, distinct and below its length {n}"
+                ),
+            ));
+        }
         Self::columns(self.order.as_deref(), &self.x_next, &mut self.cols_next);
         Ok(())
     }
@@ -115,6 +132,35 @@ impl FeatureStream {
             ))
         }
     }
+}
+
+/// The first reading of `observation` that is NaN or infinite, with its sensor.
+pub(crate) fn first_nonfinite(observation: &[f64]) -> Option<(usize, f64)> {
+    observation
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !v.is_finite())
+        .map(|(k, &v)| (k, v))
+}
+
+/// What a horde does with an observation holding a NaN or infinite reading.
+///
+/// Either way such a reading is never learned from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorPolicy {
+    /// Refuse the step (or the start) with [`Error::NonFiniteSensor`]; the
+    /// horde is left exactly as it was. The default.
+    #[default]
+    Reject,
+    /// Skip it: the step returns `Ok` without learning anything, neither the
+    /// transition into the bad observation nor the one out of it. The next
+    /// finite observation begins a new episode, as
+    /// [`Horde::start`](super::Horde::start) would (traces cleared, nothing
+    /// learned on arrival); until then predictions stay those of the last
+    /// finite observation. Skipped observations are counted
+    /// ([`Horde::skipped_observations`](super::Horde::skipped_observations)).
+    Skip,
 }
 
 /// Checks a gamma or lambda a user function returned; `owner` names it in the error.

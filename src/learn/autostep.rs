@@ -44,7 +44,7 @@ pub const DEFAULT_MU: f64 = 0.01;
 pub const DEFAULT_TAU: f64 = 1e4;
 
 /// Autostep's parameters.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AutostepParams {
     /// The meta step size mu: log alpha_i moves by at most mu per step (0 freezes the step sizes).
     pub mu: f64,
@@ -78,7 +78,7 @@ impl AutostepParams {
 }
 
 /// Per-weight step sizes alpha_i with their IDBD traces h_i and normalisers v_i.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 struct StepSizes {
     alpha: Vec<f64>,
     h: Vec<f64>,
@@ -201,7 +201,7 @@ impl AutostepLms {
 ///
 /// With gamma = 0 and lambda = 0 it is [`AutostepLms`] on the 0/1 feature
 /// vector with target r.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct AutostepTd {
     /// Weights: the prediction is w . x.
     pub w: Vec<f64>,
@@ -233,6 +233,19 @@ impl AutostepTd {
     /// The parameters.
     pub fn params(&self) -> AutostepParams {
         self.steps.params
+    }
+
+    /// Whether `other` has this learner's feature count and parameters, so
+    /// that its state can stand in for this one's (a checkpoint's check).
+    pub fn same_shape(&self, other: &AutostepTd) -> bool {
+        let n = self.w.len();
+        let s = &other.steps;
+        other.w.len() == n
+            && other.e.len() == n
+            && s.alpha.len() == n
+            && s.h.len() == n
+            && s.v.len() == n
+            && s.params == self.steps.params
     }
 
     /// Forgets the trace (the step sizes and their traces stay): call at the

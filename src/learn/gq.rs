@@ -188,7 +188,7 @@ impl FeatureVector for PolicyWeighted<'_> {
 /// With a [`Target::Greedy`] target recomputed from the current values every
 /// step this is Greedy-GQ (lambda = 0 in Maei et al. 2010; lambda > 0 cuts
 /// the trace whenever a non-greedy action is taken, since then rho_t = 0).
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct GqLambda {
     /// Weights, action a's block at a * state_features.
     pub w: Vec<f64>,

@@ -157,7 +157,7 @@ fn check_dense(features: usize, x_t: &[f64], x_tp1: &[f64]) {
 /// Converges off-policy with linear features to the fixed point of the
 /// projected lambda-return Bellman operator of the target policy, where
 /// semi-gradient TD may diverge.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GtdLambda {
     /// Weights: the prediction is w . x.
     pub w: Vec<f64>,

@@ -4,7 +4,7 @@ use super::{Trace, TransitionSignals, check_features, dot};
 use crate::error::Result;
 
 /// One demon's linear TD(lambda): weights w and eligibility trace e, both dense.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TdLambda {
     /// Weights.
     pub w: Vec<f64>,

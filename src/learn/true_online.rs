@@ -4,7 +4,7 @@ use super::{TransitionSignals, check_features, dot};
 use crate::error::Result;
 
 /// One demon's true online TD(lambda) with a dutch trace that carries the step size.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct TrueOnlineTd {
     /// Weights.
     pub w: Vec<f64>,

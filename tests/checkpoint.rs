@@ -4,7 +4,9 @@
 use std::path::PathBuf;
 
 use horde::workload::{self, Sensors};
-use horde::{DemonId, Horde};
+use horde::{DemonId, DemonSpec, Horde};
+
+mod common;
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("horde-checkpoint-{name}-{}", std::process::id()));
@@ -141,4 +143,366 @@ fn a_failed_write_keeps_the_previous_checkpoint() {
     let mut fresh = nexting(60);
     fresh.load_checkpoint(&path).unwrap();
     assert_eq!(fresh.steps(), 2);
+}
+
+mod every_kind {
+    //! A horde holding every kind of demon saves and resumes whole.
+
+    use horde::checkpoint;
+    use horde::features::{TileCoder, TileCoderBuilder, TileGroup};
+    use horde::horde::{ControlSpec, Demon, PlainDemon, RupeeParams, Transition};
+    use horde::learn::{Answer, Learner, StepSize, Target, Trace};
+    use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
+    use horde::{DemonId, DemonSpec, Horde};
+
+    use super::common::Lcg;
+
+    /// A user-written demon with state of its own: a moving average and a step count.
+    pub struct Average {
+        pub name: String,
+        pub value: f64,
+        pub seen: u64,
+    }
+
+    impl Demon for Average {
+        fn name(&self) -> &str {
+            &self.name
+        }
+        fn start(&mut self, _x: &[u32], observation: &[f64]) {
+            self.value = observation[0];
+        }
+        fn update(&mut self, t: &Transition<'_>) {
+            self.seen += 1;
+            self.value += 0.05 * (t.observation[0] - self.value);
+        }
+        fn prediction(&self) -> f64 {
+            self.value + self.seen as f64 * 1e-6
+        }
+        fn save_state(&self) -> Option<Vec<u8>> {
+            checkpoint::to_bytes(&(self.value, self.seen)).ok()
+        }
+        fn load_state(&mut self, state: &[u8]) -> horde::Result<()> {
+            (self.value, self.seen) = checkpoint::from_bytes(state)?;
+            Ok(())
+        }
+    }
+
+    /// The same demon without save and load: the trait's defaults.
+    pub struct Forgetful(pub Average);
+
+    impl Demon for Forgetful {
+        fn name(&self) -> &str {
+            self.0.name()
+        }
+        fn start(&mut self, x: &[u32], observation: &[f64]) {
+            self.0.start(x, observation)
+        }
+        fn update(&mut self, t: &Transition<'_>) {
+            self.0.update(t)
+        }
+        fn prediction(&self) -> f64 {
+            self.0.prediction()
+        }
+    }
+
+    pub fn coder() -> TileCoder {
+        TileCoderBuilder::new(3, 4)
+            .group(TileGroup::single(0, 0.0, 1.0, 6))
+            .group(TileGroup::joint(&[(1, 0.0, 1.0, 4), (2, 0.0, 1.0, 4)]))
+            .bias(true)
+            .build()
+            .unwrap()
+    }
+
+    /// Every built-in kind (TD with both traces, true online, off-policy TD,
+    /// GTD, a greedy-GQ control demon and a GTD demon about its greedy policy,
+    /// Autostep, a plain reference demon), a user-written demon and a RUPEE
+    /// monitor. `user` is the user-written demon.
+    pub fn every_kind(user: Box<dyn Demon>) -> Horde {
+        let features = coder();
+        let (n, m) = (
+            horde::features::FeatureMap::len(&features),
+            horde::features::FeatureMap::max_active(&features),
+        );
+        let mut b = Horde::builder(features).threads(1);
+        let a = StepSize::PerActive(0.1);
+        let q = |c: usize, g: f64| Question::new(Cumulant::Sensor(c), g);
+        let td = b
+            .add(DemonSpec::new("td", q(0, 0.9), Answer::td(0.8, a)))
+            .unwrap();
+        b.add(DemonSpec::new(
+            "replacing",
+            q(1, 0.8),
+            Answer::td(0.7, a).with_learner(Learner::Td(Trace::Replacing)),
+        ))
+        .unwrap();
+        b.add(DemonSpec::new(
+            "true online",
+            q(2, 0.7),
+            Answer::td(0.9, a).with_learner(Learner::TrueOnline),
+        ))
+        .unwrap();
+        b.add(DemonSpec::new(
+            "off-policy td",
+            q(0, 0.5).with_policy(TargetPolicy::Fixed(1)),
+            Answer::td(0.5, a),
+        ))
+        .unwrap();
+        b.add(DemonSpec::new(
+            "gtd",
+            q(1, 0.9).with_policy(TargetPolicy::Fixed(0)),
+            Answer::gtd(0.6, a, StepSize::PerActive(0.01)),
+        ))
+        .unwrap();
+        let control = b
+            .add_control(ControlSpec {
+                name: "control".into(),
+                cumulant: Cumulant::Sensor(2),
+                continuation: StateValue::Constant(0.9),
+                lambda: StateValue::Constant(0.5),
+                target: Target::Greedy,
+                alpha: a,
+                beta: StepSize::PerActive(0.01),
+                actions: 2,
+            })
+            .unwrap();
+        b.add(DemonSpec::new(
+            "under the greedy policy",
+            Question::new(Cumulant::Constant(1.0), 0.8).with_policy(TargetPolicy::Control {
+                demon: control.0,
+                target: Target::Greedy,
+            }),
+            Answer::gtd(0.3, a, StepSize::PerActive(0.01)),
+        ))
+        .unwrap();
+        b.add(DemonSpec::new(
+            "autostep",
+            q(0, 0.8),
+            Answer::td(0.9, a).with_learner(Learner::Autostep),
+        ))
+        .unwrap();
+        b.add_custom(Box::new(
+            PlainDemon::with_active(
+                DemonSpec::new(
+                    "plain gtd",
+                    q(2, 0.6).with_policy(TargetPolicy::Fixed(1)),
+                    Answer::gtd(0.4, a, StepSize::PerActive(0.02)),
+                ),
+                n,
+                m,
+            )
+            .unwrap(),
+        ));
+        b.add_custom(user);
+        b.monitor_rupee(td, RupeeParams::default()).build().unwrap()
+    }
+
+    /// A seeded stream of observations, actions and episode ends.
+    pub fn stream(seed: u64, steps: usize) -> Vec<(Vec<f64>, ActionTaken, bool)> {
+        let mut rng = Lcg(seed);
+        (0..steps)
+            .map(|t| {
+                let o = vec![rng.next(), rng.next(), rng.next()];
+                let taken = ActionTaken {
+                    action: rng.below(2),
+                    probability: 0.5,
+                };
+                (o, taken, t % 97 == 96)
+            })
+            .collect()
+    }
+
+    pub fn average(name: &str) -> Box<dyn Demon> {
+        Box::new(Average {
+            name: name.into(),
+            value: 0.0,
+            seen: 0,
+        })
+    }
+
+    /// Every prediction and action value, and the batched weights, as bits.
+    pub fn bits(h: &Horde) -> Vec<u64> {
+        let mut v: Vec<u64> = h.predictions().iter().map(|p| p.to_bits()).collect();
+        for i in 0..h.len() {
+            if let Some(w) = h.weights(DemonId(i)) {
+                v.extend(w.iter().map(|w| w.to_bits()));
+            }
+            if let Some(q) = h.action_values(DemonId(i)) {
+                v.extend(q.iter().map(|q| q.to_bits()));
+            }
+        }
+        v.extend(h.rupee(DemonId(0)).map(f64::to_bits));
+        v
+    }
+}
+
+#[test]
+fn a_horde_with_every_kind_of_demon_resumes_bit_identically() {
+    use every_kind::*;
+    let d = dir("every-kind");
+    let (mid, end) = (d.join("mid.ckpt"), d.join("end.ckpt"));
+    let s = stream(11, 400);
+    let mut straight = every_kind(average("user"));
+    straight.start(&s[0].0).unwrap();
+    let mut seen = Vec::new();
+    for (t, (o, taken, terminal)) in s.iter().enumerate().skip(1) {
+        straight.step_after(*taken, o, *terminal).unwrap();
+        if t == 200 {
+            straight.save_checkpoint(&mid).unwrap();
+        }
+        if t > 200 {
+            seen.push(bits(&straight));
+        }
+    }
+    let mut resumed = every_kind(average("user"));
+    resumed.load_checkpoint(&mid).unwrap();
+    assert_eq!(resumed.steps(), 200);
+    for (k, (o, taken, terminal)) in s.iter().skip(201).enumerate() {
+        resumed.step_after(*taken, o, *terminal).unwrap();
+        assert!(
+            bits(&resumed) == seen[k],
+            "diverged {} steps after the resume",
+            k + 1
+        );
+    }
+    // The whole state, every demon's traces and step sizes included, is the same:
+    // both write the same checkpoint, byte for byte.
+    straight.save_checkpoint(&end).unwrap();
+    let straight_end = std::fs::read(&end).unwrap();
+    resumed.save_checkpoint(&end).unwrap();
+    assert!(
+        std::fs::read(&end).unwrap() == straight_end,
+        "the final states differ"
+    );
+    // And the check can fail: a horde that did not load starts elsewhere.
+    let mut fresh = every_kind(average("user"));
+    fresh.start(&s[200].0).unwrap();
+    fresh.step_after(s[201].1, &s[201].0, s[201].2).unwrap();
+    assert!(bits(&fresh) != seen[0]);
+}
+
+#[test]
+fn a_demon_that_cannot_save_makes_the_save_fail_by_name_and_writes_nothing() {
+    use every_kind::*;
+    let d = dir("forgetful");
+    let path = d.join("h.ckpt");
+    std::fs::write(&path, b"the previous checkpoint").unwrap();
+    let h = every_kind(Box::new(Forgetful(Average {
+        name: "my forgetful demon".into(),
+        value: 0.0,
+        seen: 0,
+    })));
+    let e = h.save_checkpoint(&path).unwrap_err().to_string();
+    assert!(
+        e.contains("my forgetful demon")
+            && e.contains("save_state")
+            && e.contains("nothing was written"),
+        "{e}"
+    );
+    assert_eq!(std::fs::read(&path).unwrap(), b"the previous checkpoint");
+    assert!(!d.join("h.ckpt.tmp").exists());
+}
+
+#[test]
+fn checkpoints_of_another_shape_or_other_demon_kinds_are_refused_and_leave_the_horde_untouched() {
+    use every_kind::*;
+    use horde::horde::{Demon, PlainDemon, Transition};
+    use horde::learn::{Answer, Learner, StepSize};
+    use horde::question::{Cumulant, Question};
+
+    let d = dir("kinds");
+    let s = stream(5, 120);
+    let run = |h: &mut Horde, steps: std::ops::Range<usize>| {
+        for (o, taken, terminal) in &s[steps] {
+            h.step_after(*taken, o, *terminal).unwrap();
+        }
+    };
+    let saved = d.join("saved.ckpt");
+    let mut source = every_kind(average("user"));
+    source.start(&s[0].0).unwrap();
+    run(&mut source, 1..60);
+    source.save_checkpoint(&saved).unwrap();
+
+    /// A demon named like `Average` whose saved state is something else.
+    struct Impostor(PlainDemon);
+    impl Demon for Impostor {
+        fn name(&self) -> &str {
+            "user"
+        }
+        fn start(&mut self, x: &[u32], o: &[f64]) {
+            self.0.start(x, o)
+        }
+        fn update(&mut self, t: &Transition<'_>) {
+            self.0.update(t)
+        }
+        fn prediction(&self) -> f64 {
+            self.0.prediction()
+        }
+        fn save_state(&self) -> Option<Vec<u8>> {
+            self.0.save_state()
+        }
+        fn load_state(&mut self, state: &[u8]) -> horde::Result<()> {
+            self.0.load_state(state)
+        }
+    }
+    let n = horde::features::FeatureMap::len(&coder());
+    let impostor = || {
+        Box::new(Impostor(
+            PlainDemon::new(
+                DemonSpec::new(
+                    "user",
+                    Question::new(Cumulant::Sensor(0), 0.9),
+                    Answer::td(0.9, StepSize::Fixed(0.01)).with_learner(Learner::TrueOnline),
+                ),
+                n,
+            )
+            .unwrap(),
+        ))
+    };
+    // Its demons all match but the last, whose state is refused after the
+    // plain demon before it took its own: that one must be put back.
+    let mut target = every_kind(impostor());
+    target.start(&s[0].0).unwrap();
+    run(&mut target, 1..30);
+    let before = bits(&target);
+    let own = d.join("own.ckpt");
+    target.save_checkpoint(&own).unwrap();
+    let own_bytes = std::fs::read(&own).unwrap();
+    let e = target.load_checkpoint(&saved).unwrap_err().to_string();
+    assert!(
+        e.contains(&saved.display().to_string()) && e.contains("'user'"),
+        "{e}"
+    );
+    assert!(bits(&target) == before, "a refused load changed the horde");
+    target.save_checkpoint(&own).unwrap();
+    assert!(
+        std::fs::read(&own).unwrap() == own_bytes,
+        "a refused load changed some state"
+    );
+
+    // Another learner for a batched demon, another number of actions, or a
+    // horde without the user demon: refused by the shape check.
+    let mut fewer = Horde::builder(coder()).threads(1);
+    fewer
+        .add(DemonSpec::new(
+            "td",
+            Question::new(Cumulant::Sensor(0), 0.9),
+            Answer::td(0.8, StepSize::PerActive(0.1)),
+        ))
+        .unwrap();
+    let mut fewer = fewer.build().unwrap();
+    let e = fewer.load_checkpoint(&saved).unwrap_err().to_string();
+    assert!(e.contains("another horde"), "{e}");
+
+    let mut swapped = every_kind(Box::new(Average {
+        name: "someone else".into(),
+        value: 0.0,
+        seen: 0,
+    }));
+    let e = swapped.load_checkpoint(&saved).unwrap_err().to_string();
+    assert!(
+        e.contains("other user-written or control demons") && e.contains("someone else"),
+        "{e}"
+    );
+    assert_eq!(swapped.steps(), 0);
 }

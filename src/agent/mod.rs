@@ -21,7 +21,7 @@ use crate::control::{ControlLearner, Transition};
 use crate::env::{AsyncEnv, EpisodeLog, Observation, Reaction, SyncEnv};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
-use crate::horde::Horde;
+use crate::horde::{Contents, Horde};
 use crate::schedule::Schedule;
 
 /// Most cycle records an episode keeps (an unloaded agent cycles every microsecond);
@@ -270,6 +270,76 @@ impl Agent {
     /// The parameters.
     pub fn params(&self) -> &AgentParams {
         &self.params
+    }
+
+    /// Saves the agent's learning state to `path`, atomically: the control
+    /// learner's weights, trace and random generator, then the whole horde
+    /// (as [`Horde::save_checkpoint`]). Between episodes this is everything
+    /// that decides the agent's future actions; the environment, which the
+    /// agent does not own, is not saved.
+    ///
+    /// A control learner or demon that cannot save its state makes the save
+    /// fail with an error naming it, before anything is written.
+    pub fn save_checkpoint(&self, path: impl AsRef<std::path::Path>) -> Result<()> {
+        let path = path.as_ref();
+        let controller = self
+            .controller
+            .save_state()
+            .ok_or_else(|| Error::Checkpoint {
+                path: path.to_path_buf(),
+                why: "the control learner cannot save its state (its type does not implement \
+                  ControlLearner::save_state and load_state); nothing was written"
+                    .into(),
+            })?;
+        let head = self.horde.checkpoint_head(path)?;
+        let mut w = crate::checkpoint::Writer::create(path)?;
+        w.put(&Contents::Agent)?;
+        w.put(&controller)?;
+        self.horde.write_checkpoint(&mut w, &head)?;
+        w.finish()
+    }
+
+    /// Replaces the agent's learning state with a checkpoint written by
+    /// [`save_checkpoint`](Self::save_checkpoint) from an agent of the same
+    /// shape (control learner of the same kind, actions, features and
+    /// parameters; a horde of the same shape). Anything that does not fit is
+    /// refused with an error naming the file, and the agent is left untouched.
+    pub fn load_checkpoint(&mut self, path: impl AsRef<std::path::Path>) -> Result<()> {
+        let mut r = crate::checkpoint::Reader::open(path)?;
+        let path = r.path().to_path_buf();
+        let refuse = |why: String| Error::Checkpoint {
+            path: path.clone(),
+            why,
+        };
+        Contents::Agent.expect(&mut r)?;
+        let controller: Vec<u8> = r.take()?;
+        let head = self.horde.check_checkpoint(&mut r)?;
+        r.finish()?;
+        let before = self.controller.save_state().ok_or_else(|| {
+            refuse("the control learner cannot save its current state, so a failed load could not be undone".into())
+        })?;
+        self.controller
+            .load_state(&controller)
+            .map_err(|e| refuse(e.to_string()))?;
+        let undo = match self.horde.load_custom(&head, &path) {
+            Ok(undo) => undo,
+            Err(e) => {
+                let _ = self.controller.load_state(&before);
+                return Err(e);
+            }
+        };
+        let reread = (|| -> Result<()> {
+            r.rewind()?;
+            Contents::Agent.expect(&mut r)?;
+            let _: Vec<u8> = r.take()?;
+            Ok(())
+        })();
+        if let Err(e) = reread {
+            self.horde.undo_custom(undo);
+            let _ = self.controller.load_state(&before);
+            return Err(e);
+        }
+        self.horde.import_checkpoint(&mut r, head)
     }
 
     /// Sets the schedule for the next episodes.

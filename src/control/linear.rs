@@ -4,10 +4,13 @@
 use std::marker::PhantomData;
 
 use super::{ActionValues, ControlLearner, ControlParams, Core, Transition};
-use crate::error::Result;
+use crate::error::{Error, Result};
 
 /// What distinguishes one TD control algorithm from another.
 pub trait TargetRule: Send + Sync + 'static {
+    /// The algorithm's name, kept in checkpoints so that one loads only into its own kind.
+    const NAME: &'static str;
+
     /// The value bootstrapped from at S_{t+1} (before discounting), and whether
     /// the trace must be cut after this transition.
     fn target(values: &ActionValues, t: &Transition<'_>) -> (f64, bool);
@@ -105,5 +108,24 @@ impl<R: TargetRule> ControlLearner for Linear<R> {
 
     fn weights(&self) -> &[f64] {
         &self.core.values.w
+    }
+
+    /// Weights, trace, parameters and the generator's state.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::checkpoint::to_bytes(&(R::NAME, &self.core)).ok()
+    }
+
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        let refuse = |why: String| Error::invalid(format!("control learner ({})", R::NAME), why);
+        let (name, core): (String, Core) =
+            crate::checkpoint::from_bytes(state).map_err(|e| refuse(e.to_string()))?;
+        if name != R::NAME {
+            return Err(refuse(format!("the saved state is a {name} learner's")));
+        }
+        if let Some(why) = self.core.mismatch(&core) {
+            return Err(refuse(why));
+        }
+        self.core = core;
+        Ok(())
     }
 }

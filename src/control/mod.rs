@@ -109,6 +109,29 @@ pub trait ControlLearner: Send {
 
     /// The weights, action-major: `w[a * features() + j]` (empty for a fixed controller).
     fn weights(&self) -> &[f64];
+
+    /// Everything the learner has learned (weights, trace) and the state of
+    /// its random generator, as bytes for a checkpoint (see
+    /// [`Agent::save_checkpoint`](crate::agent::Agent::save_checkpoint)).
+    ///
+    /// The default, `None`, says it cannot be saved: an agent holding it
+    /// refuses to save, and writes nothing.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        None
+    }
+
+    /// Takes over a state [`save_state`](Self::save_state) returned; a state
+    /// of another kind of learner, another shape or other parameters is
+    /// refused with an error and the learner is left as it was.
+    ///
+    /// The default refuses every state.
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        let _ = state;
+        Err(Error::invalid(
+            "control learner",
+            "cannot load a saved state (it does not implement ControlLearner::load_state)",
+        ))
+    }
 }
 
 /// How a learner picks its action from the action values.
@@ -273,7 +296,10 @@ impl ActionValues {
 }
 
 /// What SARSA(lambda) and Q(lambda) share: values, a dense trace, the policy's generator.
-#[derive(Clone, Debug)]
+///
+/// It is also what a checkpoint saves of them: the generator's whole state
+/// goes with the weights, so a resumed learner draws what it would have drawn.
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub(crate) struct Core {
     pub params: ControlParams,
     pub values: ActionValues,
@@ -292,6 +318,36 @@ impl Core {
             rng: Xoshiro256PlusPlus::seed_from_u64(params.seed),
             params,
         })
+    }
+
+    /// Why `saved` cannot stand in for this core, if it cannot: other
+    /// actions, features, parameters (the seed aside, since the generator's
+    /// state is saved) or a generator state no seeded generator reaches.
+    pub fn mismatch(&self, saved: &Core) -> Option<String> {
+        let (a, b) = (&self.values, &saved.values);
+        if a.actions != b.actions || a.features != b.features {
+            return Some(format!(
+                "the saved learner has {} actions over {} features, this one {} over {}",
+                b.actions, b.features, a.actions, a.features
+            ));
+        }
+        if b.w.len() != a.w.len() || saved.e.len() != self.e.len() {
+            return Some("the saved weights or trace have the wrong length".into());
+        }
+        let unseeded = |p: &ControlParams| ControlParams { seed: 0, ..*p };
+        if unseeded(&self.params) != unseeded(&saved.params) {
+            return Some(format!(
+                "the saved learner has other parameters ({:?}; this one {:?})",
+                saved.params, self.params
+            ));
+        }
+        let words: Option<[u64; 4]> = crate::checkpoint::to_bytes(&saved.rng)
+            .and_then(|b| crate::checkpoint::from_bytes(&b))
+            .ok();
+        if words.is_none_or(|w| w == [0; 4]) {
+            return Some("the saved random generator state is all zero".into());
+        }
+        None
     }
 
     pub fn clear_trace(&mut self) {
@@ -453,5 +509,24 @@ impl ControlLearner for HardWired {
 
     fn weights(&self) -> &[f64] {
         &[]
+    }
+
+    /// A fixed rule learns nothing: its state is the rule itself.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        crate::checkpoint::to_bytes(self).ok()
+    }
+
+    /// Accepts the state of the same rule only.
+    fn load_state(&mut self, state: &[u8]) -> Result<()> {
+        let saved: HardWired = crate::checkpoint::from_bytes(state)
+            .map_err(|e| Error::invalid("control learner", e.to_string()))?;
+        if saved == *self {
+            Ok(())
+        } else {
+            Err(Error::invalid(
+                "control learner",
+                format!("the saved state is another hard-wired rule ({saved:?})"),
+            ))
+        }
     }
 }

@@ -10,6 +10,8 @@ use super::{ActionValues, Transition};
 pub struct Watkins;
 
 impl TargetRule for Watkins {
+    const NAME: &'static str = "Watkins Q(lambda)";
+
     fn target(values: &ActionValues, t: &Transition<'_>) -> (f64, bool) {
         let (_, q_max) = values.argmax(t.x_tp1);
         (q_max, values.q(t.x_tp1, t.a_tp1) < q_max)

@@ -8,6 +8,8 @@ use super::{ActionValues, Transition};
 pub struct Sarsa;
 
 impl TargetRule for Sarsa {
+    const NAME: &'static str = "SARSA(lambda)";
+
     fn target(values: &ActionValues, t: &Transition<'_>) -> (f64, bool) {
         (values.q(t.x_tp1, t.a_tp1), false)
     }

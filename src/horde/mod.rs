@@ -684,9 +684,12 @@ impl Horde {
         Contents::Horde.expect(&mut r)?;
         let head = self.check_checkpoint(&mut r)?;
         r.finish()?;
-        self.load_custom(&head, r.path())?;
-        r.rewind()?;
-        Contents::Horde.expect(&mut r)?;
+        let undo = self.load_custom(&head, r.path())?;
+        let reread = r.rewind().and_then(|()| Contents::Horde.expect(&mut r));
+        if let Err(e) = reread {
+            self.undo_custom(undo);
+            return Err(e);
+        }
         self.import_checkpoint(&mut r, head)
     }
 

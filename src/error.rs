@@ -13,6 +13,15 @@ pub enum Error {
         /// Why it is refused.
         why: String,
     },
+    /// A command-line argument is unknown, malformed or out of range.
+    #[error("{arg}: {why}")]
+    Argument {
+        /// The argument, as the command line spells it (`--steps`), or
+        /// `<COMMAND>` for a missing or unknown subcommand.
+        arg: String,
+        /// What is wrong with it.
+        why: String,
+    },
     /// An observation has the wrong number of sensor readings.
     #[error("observation has {got} sensor readings, expected {expected}")]
     ObservationLength {

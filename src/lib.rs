@@ -42,6 +42,7 @@
 pub mod agent;
 pub mod bench;
 pub mod checkpoint;
+pub mod cli;
 pub mod clock;
 pub mod control;
 pub mod env;

@@ -2,121 +2,11 @@
 
 use std::process::ExitCode;
 
-use clap::{Parser, Subcommand};
-
 use horde::bench::{self, BenchOptions};
+use horde::cli::{Command, LearnArgs, Parsed};
 use horde::experiment::{self, ImpactOptions, ScheduleSummary, StopOptions};
 use horde::horde::TraceMethod;
 use horde::preset::Preset;
-use horde::schedule::Schedule;
-
-#[derive(Parser)]
-#[command(
-    name = "horde",
-    version,
-    about = "A Horde of demons learning online, and what its learning step costs an agent"
-)]
-struct Cli {
-    #[command(subcommand)]
-    command: Command,
-}
-
-#[derive(Subcommand)]
-enum Command {
-    /// Time the horde step on the `nexting` workload against the memory floor and the per-demon reference.
-    Bench(BenchArgs),
-    /// Experiment 1: the emergency stop, per schedule, with a horde as the learning step's load.
-    Stop(TaskArgs),
-    /// Experiment 2: impact prevention with simulated participants, hard-wired control and each schedule.
-    Impact(TaskArgs),
-    /// Regenerate the paper's experiments and figures on this machine (the main job).
-    Reproduce(ReproduceArgs),
-    /// Measure this machine's learning-step time against demon count and pick loads.
-    Calibrate(CalibrateArgs),
-    /// Learn a preset's demons on a seeded drifting sensor stream, with checkpoints.
-    Learn(LearnArgs),
-    /// A long run of the nexting horde with periodic checkpoint round trips.
-    Soak(SoakArgs),
-}
-
-#[derive(clap::Args)]
-struct SoakArgs {
-    /// Steps to run.
-    #[arg(long, default_value_t = 100_000)]
-    steps: u64,
-    /// Demons.
-    #[arg(long, default_value_t = horde::workload::DEMONS)]
-    demons: usize,
-    /// Steps between checkpoint round trips.
-    #[arg(long, default_value_t = 50_000)]
-    every: u64,
-    /// Where the checkpoints go (default: the system's temporary directory).
-    #[arg(long)]
-    checkpoint: Option<std::path::PathBuf>,
-    /// Threads of the horde's step (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// One JSON line instead of text.
-    #[arg(long)]
-    json: bool,
-}
-
-#[derive(clap::Args)]
-struct LearnArgs {
-    /// The demon preset.
-    #[arg(long, default_value = "demons/nexting.toml")]
-    demons_file: std::path::PathBuf,
-    /// Demons (default: the preset's own expansion).
-    #[arg(long, visible_alias = "scale")]
-    demons: Option<usize>,
-    /// Steps to learn (after those a loaded checkpoint already holds).
-    #[arg(long, default_value_t = 1000)]
-    steps: u64,
-    /// Continue from this checkpoint.
-    #[arg(long)]
-    load: Option<std::path::PathBuf>,
-    /// Save a checkpoint here at the end.
-    #[arg(long)]
-    save: Option<std::path::PathBuf>,
-    /// Seed of the sensor stream.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Threads of the horde's step.
-    #[arg(long)]
-    threads: Option<usize>,
-}
-
-#[derive(clap::Args)]
-struct ReproduceArgs {
-    /// Directory for the CSVs, summary.json, report.md and the figures.
-    #[arg(long, default_value = "results")]
-    out: std::path::PathBuf,
-    /// The paper's loads (50 to 500 ms) and full protocol; takes hours.
-    #[arg(long)]
-    full: bool,
-    /// Seed of tasks and learners.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// No progress bars.
-    #[arg(long)]
-    quiet: bool,
-}
-
-#[derive(clap::Args)]
-struct CalibrateArgs {
-    /// Target learning-step durations, milliseconds.
-    #[arg(long, value_delimiter = ',', default_values_t = [0.0, 5.0, 10.0, 25.0, 50.0])]
-    targets: Vec<f64>,
-    /// Threads of the horde's step.
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
-    /// The demon preset (default: the built-in demons/arm.toml).
-    #[arg(long)]
-    demons_file: Option<std::path::PathBuf>,
-    /// One JSON line instead of a table.
-    #[arg(long)]
-    json: bool,
-}
 
 /// Progress bars on stderr, drawn only when stderr is a terminal.
 struct Bars {
@@ -145,51 +35,6 @@ impl experiment::Progress for Bars {
     fn tick(&mut self) {
         if let Some(b) = &self.bar {
             b.inc(1);
-        }
-    }
-}
-
-#[derive(clap::Args)]
-struct TaskArgs {
-    /// standard, reactive, concurrent, interruptible, or all.
-    #[arg(long, default_value = "all")]
-    schedule: String,
-    /// Demons in the learning step's load.
-    #[arg(long, visible_alias = "scale", default_value_t = 0)]
-    demons: usize,
-    /// The load's demon preset (default: the built-in demons/arm.toml).
-    #[arg(long)]
-    demons_file: Option<std::path::PathBuf>,
-    /// Trials per schedule (stop) or simulated participants (impact).
-    #[arg(long)]
-    trials: Option<usize>,
-    /// Episodes per trial (stop) or test episodes per condition and participant (impact).
-    #[arg(long)]
-    episodes: Option<usize>,
-    /// Seed of tasks and learners.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Threads of the horde's step (1: the paper's single-threaded agent).
-    #[arg(long, default_value_t = 1)]
-    threads: usize,
-    /// One JSON line per schedule instead of a table.
-    #[arg(long)]
-    json: bool,
-}
-
-impl TaskArgs {
-    fn schedules(&self) -> horde::Result<Vec<Schedule>> {
-        if self.schedule == "all" {
-            Ok(Schedule::ALL.to_vec())
-        } else {
-            self.schedule.split(',').map(str::parse).collect()
-        }
-    }
-
-    fn preset(&self) -> horde::Result<Preset> {
-        match &self.demons_file {
-            Some(path) => Preset::load(path),
-            None => Ok(experiment::arm_preset()),
         }
     }
 }
@@ -234,43 +79,19 @@ fn print_summaries(rows: &[ScheduleSummary], json: bool) {
     }
 }
 
-#[derive(clap::Args)]
-struct BenchArgs {
-    /// Number of demons.
-    #[arg(long, default_value_t = horde::workload::DEMONS)]
-    demons: usize,
-    /// Steps timed after the warm-up.
-    #[arg(long, default_value_t = 2000)]
-    steps: usize,
-    /// Steps run before timing.
-    #[arg(long, default_value_t = 200)]
-    warmup: usize,
-    /// Worker threads (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Seed of the sensors and thresholds.
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
-    /// Steps timed through the per-demon reference (0 skips it).
-    #[arg(long, default_value_t = 10)]
-    baseline_steps: usize,
-    /// Trace method: `auto` (per group, exact, default), `deferred` (exact) or `direct` (exact unless --threshold > 0).
-    #[arg(long, default_value = "auto")]
-    method: String,
-    /// Drop trace entries of magnitude at most this (direct method only; truncates).
-    #[arg(long, default_value_t = 0.0)]
-    threshold: f64,
-    /// One JSON line instead of a table.
-    #[arg(long)]
-    json: bool,
-    /// A table over 1,000, 10,000, 100,000 and 400,000 demons (or the largest that fits).
-    #[arg(long)]
-    sweep: bool,
-}
-
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match run(cli) {
+    let command = match horde::cli::parse(std::env::args_os()) {
+        Ok(Parsed::Run(command)) => command,
+        Ok(Parsed::Print(text)) => {
+            print!("{text}");
+            return ExitCode::SUCCESS;
+        }
+        Err(e) => {
+            eprintln!("horde: {e}\n(see horde --help)");
+            return ExitCode::from(2);
+        }
+    };
+    match run(command) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("horde: {e}");
@@ -279,8 +100,8 @@ fn main() -> ExitCode {
     }
 }
 
-fn run(cli: Cli) -> horde::Result<()> {
-    match cli.command {
+fn run(command: Command) -> horde::Result<()> {
+    match command {
         Command::Bench(a) => {
             let method = match a.method.as_str() {
                 "auto" => TraceMethod::Auto,

@@ -76,7 +76,7 @@ fn bad_input_is_named_not_panicked_on() {
     );
     refused(
         &horde(&["learn", "--demons-file", "demons/missing.toml"]),
-        &["demons/missing.toml"],
+        &["--demons-file", "demons/missing.toml"],
     );
     refused(
         &horde(&["bench", "--method", "magic"]),
@@ -90,4 +90,47 @@ fn bad_input_is_named_not_panicked_on() {
     )
     .unwrap();
     refused(&horde(&["learn", "--demons-file", s(&bad)]), &[s(&bad)]);
+}
+
+#[test]
+fn out_of_range_values_are_refused_by_the_binary_with_the_argument_named_and_a_usage_exit() {
+    let cases: &[(&[&str], &[&str])] = &[
+        (&["bench", "--demons", "0"], &["--demons", "at least 1"]),
+        (&["soak", "--steps", "-1"], &["--steps", "'-1'"]),
+        (&["learn", "--steps", "-1"], &["--steps", "'-1'"]),
+        (&["soak", "--threads", "0"], &["--threads", "at least 1"]),
+        (&["learn", "--threads", "0"], &["--threads", "at least 1"]),
+        (&["stop", "--trials", "0"], &["--trials", "at least 1"]),
+        (
+            &["bench", "--method", "direct", "--threshold", "NaN"],
+            &["--threshold", "NaN"],
+        ),
+        (&["calibrate", "--targets", "5,NaN"], &["--targets", "NaN"]),
+        (&["calibrate", "--targets", "inf"], &["--targets", "inf"]),
+        (
+            &["learn", "--demons-file", "no/such/demons.toml"],
+            &["--demons-file", "no/such/demons.toml"],
+        ),
+        (
+            &["learn", "--load", "no/such.ckpt"],
+            &["--load", "no/such.ckpt"],
+        ),
+        (
+            &["soak", "--demons", "99999999999999"],
+            &["--demons", "GiB"],
+        ),
+        (&["soak", "--bogus"], &["--bogus"]),
+        (&["sail"], &["sail"]),
+        (&[], &["<COMMAND>"]),
+    ];
+    for (args, needles) in cases {
+        let out = horde(args);
+        refused(&out, needles);
+        assert_eq!(
+            out.status.code(),
+            Some(2),
+            "{args:?}: a usage error exits with 2"
+        );
+        assert!(out.stdout.is_empty(), "{args:?}: nothing ran");
+    }
 }

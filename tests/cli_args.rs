@@ -1,0 +1,348 @@
+//! No panic is reachable from the command line: thousands of random and
+//! mutated argument vectors go through the binary's own parsing and
+//! validation, in-process, and each is either accepted or refused with an
+//! `Error::Argument` naming an argument the vector holds.
+
+use std::ffi::OsString;
+use std::panic::{AssertUnwindSafe, catch_unwind};
+
+use horde::Error;
+use horde::cli::{Parsed, parse};
+
+mod common;
+use common::Lcg;
+
+const COMMANDS: [&str; 7] = [
+    "bench",
+    "stop",
+    "impact",
+    "reproduce",
+    "calibrate",
+    "learn",
+    "soak",
+];
+
+fn flags(command: &str) -> &'static [&'static str] {
+    match command {
+        "bench" => &[
+            "--demons",
+            "--steps",
+            "--warmup",
+            "--threads",
+            "--seed",
+            "--baseline-steps",
+            "--method",
+            "--threshold",
+            "--json",
+            "--sweep",
+        ],
+        "stop" | "impact" => &[
+            "--schedule",
+            "--demons",
+            "--scale",
+            "--demons-file",
+            "--trials",
+            "--episodes",
+            "--seed",
+            "--threads",
+            "--json",
+        ],
+        "reproduce" => &["--out", "--full", "--seed", "--quiet"],
+        "calibrate" => &["--targets", "--threads", "--demons-file", "--json"],
+        "learn" => &[
+            "--demons-file",
+            "--demons",
+            "--scale",
+            "--steps",
+            "--load",
+            "--save",
+            "--seed",
+            "--threads",
+        ],
+        _ => &[
+            "--steps",
+            "--demons",
+            "--every",
+            "--checkpoint",
+            "--threads",
+            "--json",
+        ],
+    }
+}
+
+const JUNK_FLAGS: [&str; 12] = [
+    "--demon",
+    "--Demons",
+    "-d",
+    "--",
+    "-",
+    "---steps",
+    "--=",
+    "--help",
+    "-h",
+    "--version",
+    "-x",
+    "--steps=",
+];
+
+const NUMBERS: [&str; 26] = [
+    "0",
+    "1",
+    "2",
+    "7",
+    "-1",
+    "-0",
+    "007",
+    "18446744073709551615",
+    "18446744073709551616",
+    "99999999999999999999999",
+    "99999999999",
+    "1e3",
+    "3.5",
+    "-2.5",
+    "NaN",
+    "nan",
+    "inf",
+    "-inf",
+    "infinity",
+    "1e309",
+    "0x10",
+    "1,2",
+    "5,NaN",
+    "0,5,10",
+    "",
+    " ",
+];
+
+const WORDS: [&str; 22] = [
+    "demons/nexting.toml",
+    "demons/arm.toml",
+    "demons/missing.toml",
+    "/nonexistent/dir/x.ckpt",
+    "Cargo.toml",
+    "src",
+    "/",
+    "all",
+    "standard",
+    "reactive,standard",
+    "sometimes",
+    ",",
+    "standard,,reactive",
+    "deferred",
+    "direct",
+    "magic",
+    "abc",
+    "\u{e9}",
+    "--steps",
+    "target/cli-args-test.ckpt",
+    "-",
+    "   ",
+];
+
+fn value(rng: &mut Lcg, flag: &str) -> String {
+    let numeric = !matches!(
+        flag,
+        "--demons-file"
+            | "--load"
+            | "--save"
+            | "--checkpoint"
+            | "--out"
+            | "--schedule"
+            | "--method"
+    );
+    let pool: &[&str] = if numeric == (rng.next() < 0.7) {
+        &NUMBERS
+    } else {
+        &WORDS
+    };
+    let mut v = rng.pick(pool).to_string();
+    if rng.next() < 0.05 {
+        v = "9".repeat(1 + rng.below(400));
+    }
+    v
+}
+
+fn vector(rng: &mut Lcg) -> Vec<OsString> {
+    let mut v: Vec<OsString> = vec!["horde".into()];
+    let roll = rng.next();
+    let command = if roll < 0.04 {
+        None
+    } else if roll < 0.08 {
+        Some(rng.pick(&["sail", "", "Bench", "--soak", "help"]))
+    } else {
+        Some(rng.pick(&COMMANDS))
+    };
+    if let Some(c) = command {
+        v.push(c.into());
+    }
+    let known = flags(command.unwrap_or("soak"));
+    for _ in 0..rng.below(6) {
+        let flag = if rng.next() < 0.85 {
+            rng.pick(known)
+        } else {
+            rng.pick(&JUNK_FLAGS)
+        };
+        if rng.next() < 0.85 {
+            let val = value(rng, flag);
+            if rng.next() < 0.2 {
+                v.push(format!("{flag}={val}").into());
+            } else {
+                v.push(flag.into());
+                v.push(val.into());
+            }
+        } else {
+            v.push(flag.into());
+        }
+    }
+    // Mutations of the vector itself.
+    if v.len() > 1 && rng.next() < 0.3 {
+        for _ in 0..1 + rng.below(2) {
+            let k = 1 + rng.below(v.len() - 1);
+            match rng.below(4) {
+                0 => {
+                    v.remove(k);
+                }
+                1 => {
+                    let t = v[k].clone();
+                    v.insert(k, t);
+                }
+                2 => {
+                    let j = 1 + rng.below(v.len() - 1);
+                    v.swap(k, j);
+                }
+                _ => {
+                    let s = v[k].to_string_lossy().into_owned();
+                    let cut = rng.below(s.len() + 1);
+                    v[k] = s.get(..cut).unwrap_or("").to_string().into();
+                }
+            }
+            if v.len() < 2 {
+                break;
+            }
+        }
+    }
+    #[cfg(unix)]
+    if rng.next() < 0.03 {
+        use std::os::unix::ffi::OsStringExt;
+        let k = 1 + rng.below(v.len());
+        v.insert(k, OsString::from_vec(vec![b'-', 0xff, 0xfe]));
+    }
+    v
+}
+
+/// Whether `arg` names something in the vector: a token, the flag of a
+/// `--flag=value` token, the option `--scale` is an alias of, or the missing
+/// or unknown subcommand.
+fn names_an_argument(arg: &str, v: &[OsString]) -> bool {
+    let tokens: Vec<String> = v.iter().map(|t| t.to_string_lossy().into_owned()).collect();
+    let has = |a: &str| {
+        tokens
+            .iter()
+            .skip(1)
+            .any(|t| t == a || t.starts_with(&format!("{a}=")))
+    };
+    match arg {
+        "<COMMAND>" => !tokens
+            .get(1)
+            .is_some_and(|c| COMMANDS.contains(&c.as_str())),
+        "''" => has(""),
+        "--demons" => has("--demons") || has("--scale"),
+        a => has(a),
+    }
+}
+
+#[test]
+fn random_and_mutated_argument_vectors_never_panic_and_every_refusal_names_an_argument() {
+    let mut rng = Lcg(2026);
+    let (mut accepted, mut refused, mut printed) = (0, 0, 0);
+    for i in 0..4_000 {
+        let v = vector(&mut rng);
+        let outcome = catch_unwind(AssertUnwindSafe(|| parse(v.clone())));
+        match outcome {
+            Err(_) => panic!("vector {i} panicked: {v:?}"),
+            Ok(Ok(Parsed::Run(_))) => accepted += 1,
+            Ok(Ok(Parsed::Print(text))) => {
+                assert!(!text.is_empty());
+                printed += 1;
+            }
+            Ok(Err(Error::Argument { arg, why })) => {
+                assert!(!why.is_empty(), "vector {i}: {v:?}");
+                assert!(
+                    names_an_argument(&arg, &v),
+                    "vector {i}: the refusal names '{arg}' ({why}), which is not in {v:?}"
+                );
+                refused += 1;
+            }
+            Ok(Err(other)) => panic!("vector {i}: not an argument error: {other} ({v:?})"),
+        }
+    }
+    println!("{accepted} accepted, {refused} refused, {printed} printed help or version");
+    assert!(
+        accepted > 200 && refused > 1_000 && printed > 10,
+        "{accepted} accepted, {refused} refused, {printed} printed help"
+    );
+}
+
+#[test]
+fn every_out_of_range_value_is_refused_with_the_option_named() {
+    let cases: &[(&[&str], &str)] = &[
+        (&["bench", "--demons", "0"], "--demons"),
+        (&["bench", "--steps", "0"], "--steps"),
+        (&["bench", "--threads", "0"], "--threads"),
+        (&["bench", "--threshold", "0.5"], "--threshold"),
+        (
+            &["bench", "--method", "direct", "--threshold", "-1"],
+            "--threshold",
+        ),
+        (
+            &["bench", "--method", "direct", "--threshold", "inf"],
+            "--threshold",
+        ),
+        (&["bench", "--method", "fast"], "--method"),
+        (&["stop", "--schedule", "standard,,reactive"], "--schedule"),
+        (&["stop", "--episodes", "0"], "--episodes"),
+        (&["impact", "--trials", "0"], "--trials"),
+        (&["impact", "--threads", "0"], "--threads"),
+        (&["stop", "--demons-file", "Cargo.toml"], "--demons-file"),
+        (&["calibrate", "--targets", "-5"], "--targets"),
+        (&["calibrate", "--threads", "0"], "--threads"),
+        (&["learn", "--demons", "0"], "--demons"),
+        (&["learn", "--scale", "-3"], "--demons"),
+        (&["learn", "--save", "/nonexistent/dir/x.ckpt"], "--save"),
+        (&["learn", "--save", "src"], "--save"),
+        (&["learn", "--load", "src"], "--load"),
+        (&["learn", "--seed", "-1"], "--seed"),
+        (&["soak", "--every", "0"], "--every"),
+        (&["soak", "--steps", "18446744073709551616"], "--steps"),
+        (&["soak", "--demons", "18446744073709551615"], "--demons"),
+        (
+            &["soak", "--checkpoint", "/nonexistent/dir/x.ckpt"],
+            "--checkpoint",
+        ),
+        (&["reproduce", "--out", ""], "--out"),
+    ];
+    for (args, flag) in cases {
+        let mut v = vec!["horde"];
+        v.extend_from_slice(args);
+        match parse(&v) {
+            Err(Error::Argument { arg, why }) => {
+                assert_eq!(arg, *flag, "{args:?}: {why}")
+            }
+            Err(other) => panic!("{args:?}: {other}"),
+            Ok(p) => panic!("{args:?} was accepted: {p:?}"),
+        }
+    }
+    // And the defaults, or sensible values, are accepted.
+    for args in [
+        &["bench"][..],
+        &["bench", "--method", "direct", "--threshold", "1e-6"],
+        &["stop", "--schedule", "reactive,standard", "--demons", "100"],
+        &["learn", "--demons", "50", "--steps", "0"],
+        &["soak", "--steps", "10", "--every", "5", "--threads", "1"],
+        &["calibrate", "--targets", "0,5"],
+    ] {
+        let mut v = vec!["horde"];
+        v.extend_from_slice(args);
+        assert!(matches!(parse(&v), Ok(Parsed::Run(_))), "{args:?}");
+    }
+}

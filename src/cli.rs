@@ -477,7 +477,7 @@ fn fits(flag: &str, features: usize, demons: usize, copies: u64) -> Result<()> {
     let need = (features as u64)
         .checked_mul(demons as u64)
         .and_then(|w| w.checked_mul(4 * copies));
-    let avail = crate::experiment::available_memory();
+    let avail = crate::system::available_memory();
     match (need, avail) {
         (None, _) => Err(argument(
             flag,

@@ -55,6 +55,7 @@ pub mod preset;
 pub mod question;
 pub mod schedule;
 pub mod soak;
+pub mod system;
 pub mod workload;
 
 pub use error::{Error, Result};

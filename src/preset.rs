@@ -45,6 +45,11 @@ use crate::horde::DemonSpec;
 use crate::learn::{Answer, Learner, StepSize, Trace};
 use crate::question::{Cumulant, Question};
 
+/// The most sensors a preset may declare.
+pub const MAX_SENSORS: usize = 1 << 20;
+/// The most demons a preset's own expansion may have (`--demons` cycles it further).
+pub const MAX_EXPANSION: usize = 1 << 20;
+
 /// A parsed demon preset.
 #[derive(Clone, Debug)]
 pub struct Preset {
@@ -151,11 +156,32 @@ struct Family {
     value: Option<Spanned<Param>>,
     gamma: Spanned<Param>,
     lambda: Spanned<Param>,
-    step_size: Spanned<StepSize>,
+    step_size: Spanned<StepSizeSpec>,
     #[serde(default = "default_learner")]
     learner: Learner,
     #[serde(default = "default_repeat")]
     repeat: usize,
+}
+
+/// `{ fixed = a }` or `{ per_active = a }`, read field by field so that an
+/// unknown key is named.
+#[derive(Clone, Copy, Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct StepSizeSpec {
+    #[serde(default)]
+    fixed: Option<f64>,
+    #[serde(default)]
+    per_active: Option<f64>,
+}
+
+impl StepSizeSpec {
+    fn step_size(self) -> std::result::Result<StepSize, &'static str> {
+        match (self.fixed, self.per_active) {
+            (Some(a), None) => Ok(StepSize::Fixed(a)),
+            (None, Some(a)) => Ok(StepSize::PerActive(a)),
+            _ => Err("give exactly one of fixed = alpha or per_active = alpha"),
+        }
+    }
 }
 
 fn default_learner() -> Learner {
@@ -234,6 +260,15 @@ impl Preset {
             }
         })?;
         let _ = &parsed.description;
+        if let Sensors::Count(n) = parsed.sensors.get_ref()
+            && *n > MAX_SENSORS
+        {
+            return Err(at.error(
+                parsed.sensors.span(),
+                "sensors",
+                format!("{n} sensors is more than the {MAX_SENSORS} a preset may have"),
+            ));
+        }
         let sensors: Vec<String> = match parsed.sensors.get_ref() {
             Sensors::Count(n) => (0..*n).map(|k| format!("sensor {k}")).collect(),
             Sensors::Names(names) => names.clone(),
@@ -440,8 +475,12 @@ fn expand(
     let field = |name: &str| format!("demons[{k}].{name}");
     let gammas = scalars(at, &f.gamma, &field("gamma"), true)?;
     let lambdas = scalars(at, &f.lambda, &field("lambda"), true)?;
-    f.step_size
+    let step_size = f
+        .step_size
         .get_ref()
+        .step_size()
+        .map_err(|why| at.error(f.step_size.span(), &field("step_size"), why))?;
+    step_size
         .validate(&field("step_size"))
         .map_err(|e| at.error(f.step_size.span(), &field("step_size"), e.to_string()))?;
     let sensors = match (&f.sensor, f.cumulant) {
@@ -484,6 +523,21 @@ fn expand(
     if f.repeat == 0 {
         return Err(at.error(family.span(), &field("repeat"), "must be at least 1"));
     }
+    let size = f
+        .repeat
+        .checked_mul(sensors.len())
+        .and_then(|n| n.checked_mul(lambdas.len()))
+        .and_then(|n| n.checked_mul(gammas.len()))
+        .and_then(|n| n.checked_add(out.len()));
+    if size.is_none_or(|n| n > MAX_EXPANSION) {
+        return Err(at.error(
+            family.span(),
+            &field("repeat"),
+            format!(
+                "the preset would expand to more than {MAX_EXPANSION} demons; use --demons to scale a smaller one"
+            ),
+        ));
+    }
     for _ in 0..f.repeat {
         for &sensor in &sensors {
             for &lambda in &lambdas {
@@ -495,7 +549,7 @@ fn expand(
                         level,
                         gamma,
                         lambda,
-                        step_size: *f.step_size.get_ref(),
+                        step_size,
                         learner: f.learner,
                     });
                 }

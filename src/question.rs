@@ -57,6 +57,12 @@ impl Cumulant {
     /// Checks the cumulant against an observation length.
     pub fn validate(&self, what: &str, sensors: usize) -> Result<()> {
         let sensor = match self {
+            Cumulant::Above { threshold, .. } if !threshold.is_finite() => {
+                return Err(Error::invalid(
+                    what,
+                    format!("threshold {threshold} is not finite"),
+                ));
+            }
             Cumulant::Sensor(k) | Cumulant::Above { sensor: k, .. } => Some(*k),
             Cumulant::Constant(c) if !c.is_finite() => {
                 return Err(Error::invalid(what, format!("constant {c} is not finite")));

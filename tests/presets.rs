@@ -117,3 +117,91 @@ fn bad_step_size_and_syntax_are_refused() {
     let e = error_of(&GOOD.replace("tiles = 4", "tiles = 0"));
     assert!(e.contains("features"), "{e}");
 }
+
+#[test]
+fn unknown_keys_are_refused_in_every_table_of_a_preset() {
+    let cases = [
+        (
+            "name = \"tiny\"",
+            "name = \"tiny\"\ncolour = \"blue\"",
+            "colour",
+        ),
+        ("tilings = 4", "tilings = 4\ntiling = 8", "tiling"),
+        ("tiles = 4 }", "tiles = 4, tile = 2 }", "tile"),
+        ("lambda = 0.9", "lambda = 0.9\nalpha = 0.1", "alpha"),
+        (
+            "step_size = { per_active = 0.1 }",
+            "step_size = { per_active = 0.1, beta = 0.01 }",
+            "beta",
+        ),
+    ];
+    for (from, to, key) in cases {
+        assert!(GOOD.contains(from), "{from}");
+        let e = error_of(&GOOD.replace(from, to));
+        assert!(
+            e.starts_with("demons/test.toml:") && e.contains(key),
+            "{key}: {e}"
+        );
+    }
+}
+
+#[test]
+fn lambda_nan_infinite_and_out_of_range_values_are_refused_by_field() {
+    let cases = [
+        ("lambda = 0.9", "lambda = 1.01", "demons[0].lambda"),
+        ("lambda = 0.9", "lambda = nan", "demons[0].lambda"),
+        (
+            "gamma = [0.0, 0.9]",
+            "gamma = [0.0, inf]",
+            "demons[0].gamma",
+        ),
+        (
+            "per_active = 0.1",
+            "per_active = nan",
+            "demons[0].step_size",
+        ),
+        (
+            "per_active = 0.1",
+            "per_active = inf",
+            "demons[0].step_size",
+        ),
+        (
+            "per_active = 0.1",
+            "per_active = 0.0",
+            "demons[0].step_size",
+        ),
+        (
+            "per_active = 0.1",
+            "per_active = 0.1, fixed = 0.1",
+            "demons[0].step_size",
+        ),
+        ("lo = 0.0", "lo = nan", "features"),
+        ("sensor = \"angle\"", "sensor = 7", "demons[0].sensor"),
+        (
+            "sensors = \"all\"",
+            "sensors = \"0..5\"",
+            "features.groups[0].sensors",
+        ),
+    ];
+    for (from, to, field) in cases {
+        let e = error_of(&GOOD.replace(from, to));
+        assert!(e.contains(field), "{to}: {e}");
+    }
+}
+
+#[test]
+fn a_preset_too_large_to_expand_is_refused_instead_of_exhausting_memory() {
+    let e = error_of(&GOOD.replace(
+        "step_size = { per_active = 0.1 }",
+        "step_size = { per_active = 0.1 }\nrepeat = 1000000000000",
+    ));
+    assert!(
+        e.contains("demons[0].repeat") && e.contains("--demons"),
+        "{e}"
+    );
+    let e = error_of(&GOOD.replace(
+        "sensors = [\"angle\", \"velocity\"]",
+        "sensors = 1000000000000",
+    ));
+    assert!(e.contains("sensors") && e.contains("more than"), "{e}");
+}

@@ -219,6 +219,7 @@ impl Agent {
         params: AgentParams,
     ) -> Result<Self> {
         params.validate()?;
+        control_features.validate()?;
         if controller.features() != control_features.len() {
             return Err(Error::invalid(
                 "agent",

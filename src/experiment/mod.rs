@@ -42,10 +42,7 @@ pub fn load_bytes(demons: usize, features: usize) -> u64 {
 
 /// Memory the machine has available now, from /proc/meminfo (None elsewhere).
 pub fn available_memory() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
-    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
-    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kib * 1024)
+    crate::system::available_memory()
 }
 
 /// A horde of `demons` demons of `preset` on `threads` threads, after checking it fits in memory.

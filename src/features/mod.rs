@@ -38,6 +38,13 @@ pub trait FeatureMap: Send + Sync {
     fn column_order(&self) -> Option<Vec<u32>> {
         None
     }
+
+    /// Checks the map can code observations (for example that the sensors
+    /// it reads exist); hordes and agents call it before using the map.
+    /// The default accepts every map.
+    fn validate(&self) -> crate::Result<()> {
+        Ok(())
+    }
 }
 
 /// One-hot coding of a discrete state carried in one sensor (tabular learning).
@@ -63,6 +70,32 @@ impl FeatureMap for OneHot {
     fn sensors(&self) -> usize {
         self.sensors
     }
+    /// At least one state, and a sensor index below the number of sensors.
+    fn validate(&self) -> crate::Result<()> {
+        if self.states == 0 {
+            return Err(crate::Error::invalid(
+                "one-hot features: states",
+                "must be at least 1",
+            ));
+        }
+        if self.states > u32::MAX as usize {
+            return Err(crate::Error::invalid(
+                "one-hot features: states",
+                format!("{} do not fit u32 indices", self.states),
+            ));
+        }
+        if self.sensor >= self.sensors {
+            return Err(crate::Error::invalid(
+                "one-hot features: sensor",
+                format!(
+                    "{} does not exist (observations have {} sensors)",
+                    self.sensor, self.sensors
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     fn active(&self, observation: &[f64], out: &mut Vec<u32>) {
         out.clear();
         let s = observation[self.sensor]

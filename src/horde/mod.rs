@@ -31,7 +31,7 @@ use rayon::prelude::*;
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::learn::{Answer, Learner, Trace};
-use crate::question::{ActionTaken, Question};
+use crate::question::{ActionTaken, Question, TargetPolicy};
 use group::{Group, GroupKey, Member, Signals, StepInput};
 use rupee::Rupee;
 use stream::{FeatureStream, check_signal, first_nonfinite};
@@ -191,8 +191,11 @@ impl HordeBuilder {
         self
     }
 
-    /// Groups the demons and allocates their weights.
+    /// Groups the demons and allocates their weights, after checking every
+    /// parameter, the feature map, and that the weights fit in the memory
+    /// this machine has available.
     pub fn build(self) -> Result<Horde> {
+        self.features.validate()?;
         if !(self.ude_rate > 0.0 && self.ude_rate <= 1.0) {
             return Err(Error::invalid(
                 "ude_rate",
@@ -230,6 +233,36 @@ impl HordeBuilder {
             ),
         };
         let n = self.features.len();
+        // f32 weights per batched demon, twice for GTD(lambda)'s secondary weights.
+        let columns: u64 = self
+            .specs
+            .iter()
+            .map(|s| {
+                if s.answer.learner == Learner::Gtd {
+                    2
+                } else {
+                    1
+                }
+            })
+            .sum();
+        let need = (n as u64)
+            .checked_mul(columns)
+            .and_then(|w| w.checked_mul(4));
+        let avail = crate::system::available_memory();
+        if need.is_none_or(|need| avail.is_some_and(|a| need > a)) {
+            return Err(Error::invalid(
+                "horde",
+                format!(
+                    "{} batched demons over {n} features need {} of weights, more than the {:.1} GiB available",
+                    self.specs.len(),
+                    need.map_or("more bytes than exist".to_string(), |b| format!(
+                        "{:.1} GiB",
+                        b as f64 / (1u64 << 30) as f64
+                    )),
+                    avail.unwrap_or(0) as f64 / (1u64 << 30) as f64
+                ),
+            ));
+        }
         let max_active = self.features.max_active().max(1);
         // Pass 1 reads a block's active columns and pass 2 writes them again:
         // keep them (max_active * len * 4 bytes) within about 512 KiB of cache.
@@ -297,6 +330,15 @@ impl HordeBuilder {
             ));
         }
         for g in &groups {
+            if let TargetPolicy::Fixed(a) = g.key.policy
+                && actions > 0
+                && a >= actions
+            {
+                return Err(Error::invalid(
+                    "target policy",
+                    format!("action {a} is not one of the control demons' {actions} actions"),
+                ));
+            }
             if let Some(id) = g.key.policy.control_demon() {
                 let ok =
                     matches!(slots.get(id), Some(Slot::Custom(k)) if custom[*k].1.actions() > 0);
@@ -784,6 +826,7 @@ impl Horde {
             || !sorted
             || head.x.iter().any(|&j| j as usize >= n)
             || (head.started && head.observation.len() != sensors)
+            || head.observation.iter().any(|v| !v.is_finite())
         {
             return Err(refuse(
                 "state that does not fit this horde's features, sensors or RUPEE monitors".into(),

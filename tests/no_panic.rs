@@ -1,6 +1,7 @@
 //! No panic is reachable from input: thousands of random mutations of real
-//! demon files and of a real checkpoint are each refused with an error or
-//! accepted, never a panic.
+//! demon files and of real checkpoints (of a batched horde, of a horde with
+//! every kind of demon, of an agent) are each refused with an error or
+//! accepted, never a panic or an abort.
 
 use std::panic::{AssertUnwindSafe, catch_unwind};
 
@@ -64,6 +65,116 @@ fn mutated_demon_files_never_panic() {
         ok > 100 && refused > 100,
         "{ok} accepted, {refused} refused"
     );
+}
+
+/// Mutates `bytes` past the header, re-seals length and checksum so that the
+/// decoder itself sees the damage, and writes the result to `path`.
+fn mutate_sealed(rng: &mut Lcg, bytes: &[u8], path: &std::path::Path, i: usize) {
+    let h = horde::checkpoint::HEADER;
+    let mut b = bytes.to_vec();
+    for _ in 0..1 + rng.below(8) {
+        let k = h + rng.below(b.len() - h);
+        b[k] = (rng.next() * 256.0) as u8;
+    }
+    if i % 3 == 0 {
+        let cut = h + rng.below(b.len() - h);
+        b.truncate(cut);
+    }
+    let len = (b.len() - h) as u64;
+    b[12..20].copy_from_slice(&len.to_le_bytes());
+    let sum = horde::checkpoint::checksum(&b[h..]);
+    b[20..28].copy_from_slice(&sum.to_le_bytes());
+    std::fs::write(path, &b).unwrap();
+}
+
+#[test]
+fn mutated_checkpoints_of_every_demon_kind_and_of_agents_never_panic() {
+    use common::kinds::{average, every_kind, stream};
+    let dir = std::env::temp_dir().join(format!("horde-no-panic-kinds-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let good = dir.join("kinds.ckpt");
+    let s = stream(3, 40);
+    let mut h = every_kind(average("user"));
+    h.start(&s[0].0).unwrap();
+    for (o, taken, terminal) in &s[1..] {
+        h.step_after(*taken, o, *terminal).unwrap();
+    }
+    h.save_checkpoint(&good).unwrap();
+    let kinds = std::fs::read(&good).unwrap();
+
+    let agent = || {
+        use horde::control::{ControlParams, SarsaLambda};
+        horde::agent::Agent::new(
+            Box::new(SarsaLambda::new(2, 2, ControlParams::default()).unwrap()),
+            Box::new(horde::features::OneHot {
+                sensor: 0,
+                states: 2,
+                sensors: horde::env::ARM_SENSORS.len(),
+            }),
+            horde::experiment::build_load(&horde::experiment::arm_preset(), 30, 1).unwrap(),
+            horde::agent::AgentParams::default(),
+        )
+        .unwrap()
+    };
+    let mut a = agent();
+    let mut env =
+        horde::env::SyncEmergencyStop::new(horde::env::SyncEmergencyStopParams::seeded(1)).unwrap();
+    a.run_sync_episode(&mut env).unwrap();
+    a.save_checkpoint(&good).unwrap();
+    let agents = std::fs::read(&good).unwrap();
+
+    let mut rng = Lcg(11);
+    let path = dir.join("mutated.ckpt");
+    let (mut loaded, mut refused) = (0, 0);
+    for i in 0..600 {
+        let outcome = if i % 2 == 0 {
+            mutate_sealed(&mut rng, &kinds, &path, i);
+            let mut target = every_kind(average("user"));
+            catch_unwind(AssertUnwindSafe(|| target.load_checkpoint(&path)))
+        } else {
+            mutate_sealed(&mut rng, &agents, &path, i);
+            let mut target = agent();
+            catch_unwind(AssertUnwindSafe(|| target.load_checkpoint(&path)))
+        };
+        match outcome {
+            Ok(Ok(())) => loaded += 1,
+            Ok(Err(_)) => refused += 1,
+            Err(_) => panic!("mutation {i} made the checkpoint decoder panic"),
+        }
+    }
+    assert!(
+        loaded > 100 && refused > 100,
+        "{loaded} loaded, {refused} refused"
+    );
+}
+
+#[test]
+fn a_forged_length_inside_a_sealed_checkpoint_is_an_error_not_an_allocation() {
+    let dir = std::env::temp_dir().join(format!("horde-no-panic-length-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("string.ckpt");
+    horde::checkpoint::save(&path, &"hello".to_string()).unwrap();
+    let mut b = std::fs::read(&path).unwrap();
+    let h = horde::checkpoint::HEADER;
+    // bincode's varint: 253, then the length as a little-endian u64 (2^60 bytes).
+    let mut payload = vec![253u8];
+    payload.extend_from_slice(&(1u64 << 60).to_le_bytes());
+    payload.extend_from_slice(b"hello");
+    b.truncate(h);
+    b.extend_from_slice(&payload);
+    b[12..20].copy_from_slice(&(payload.len() as u64).to_le_bytes());
+    let sum = horde::checkpoint::checksum(&payload);
+    b[20..28].copy_from_slice(&sum.to_le_bytes());
+    std::fs::write(&path, &b).unwrap();
+    let e = horde::checkpoint::load::<String>(&path)
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains(&path.display().to_string()) && e.contains("decode"),
+        "{e}"
+    );
+    let e = horde::checkpoint::from_bytes::<Vec<String>>(&payload).unwrap_err();
+    assert!(e.to_string().contains("decode"), "{e}");
 }
 
 #[test]

@@ -1,6 +1,9 @@
 //! What several test files share: a tiny deterministic generator, so that
-//! tests need no extra crates and their streams never change.
+//! tests need no extra crates and their streams never change, and a horde
+//! holding every kind of demon (`kinds`).
 #![allow(dead_code)]
+
+pub mod kinds;
 
 /// A 64-bit linear congruential generator (Knuth's MMIX constants).
 pub struct Lcg(pub u64);

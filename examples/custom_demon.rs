@@ -1,6 +1,7 @@
 //! Adding your own demons to a horde: a user-written cumulant and
 //! continuation on the batched fast path, and a user-written learner through
-//! the `Demon` trait, all learning from the same sensor stream.
+//! the `Demon` trait, all learning from the same sensor stream and saved in
+//! one checkpoint.
 //!
 //! Run with `cargo run --release --example custom_demon`.
 
@@ -29,6 +30,14 @@ impl Demon for MovingAverage {
     }
     fn prediction(&self) -> f64 {
         self.value
+    }
+    // Without these two the horde refuses to save, naming this demon.
+    fn save_state(&self) -> Option<Vec<u8>> {
+        horde::checkpoint::to_bytes(&self.value).ok()
+    }
+    fn load_state(&mut self, state: &[u8]) -> horde::Result<()> {
+        self.value = horde::checkpoint::from_bytes(state)?;
+        Ok(())
     }
 }
 
@@ -75,5 +84,10 @@ fn main() -> horde::Result<()> {
         horde.len(),
         horde.groups().len()
     );
+    let path = std::env::temp_dir().join("custom_demon.ckpt");
+    horde.save_checkpoint(&path)?;
+    horde.load_checkpoint(&path)?;
+    println!("saved and reloaded {}", path.display());
+    std::fs::remove_file(&path).ok();
     Ok(())
 }

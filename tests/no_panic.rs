@@ -76,7 +76,7 @@ fn mutate_sealed(rng: &mut Lcg, bytes: &[u8], path: &std::path::Path, i: usize) 
         let k = h + rng.below(b.len() - h);
         b[k] = (rng.next() * 256.0) as u8;
     }
-    if i % 3 == 0 {
+    if i.is_multiple_of(3) {
         let cut = h + rng.below(b.len() - h);
         b.truncate(cut);
     }

@@ -54,7 +54,7 @@ fn a_soak_refuses_zero_steps_demons_threads_or_interval_by_name() {
 
 /// The long soak of issue 7: the default nexting horde (6,156 demons) for
 /// 1,000,000 steps with a round trip every 50,000, on one thread. It takes
-/// about half an hour:
+/// about 20 minutes (18 on the project's 2-core machine):
 ///
 /// ```sh
 /// cargo test --release --test soak -- --ignored --nocapture
@@ -62,7 +62,7 @@ fn a_soak_refuses_zero_steps_demons_threads_or_interval_by_name() {
 /// cargo run --release -- soak --steps 1000000 --threads 1
 /// ```
 #[test]
-#[ignore = "runs for about half an hour; see the doc comment for the command"]
+#[ignore = "runs for about 20 minutes; see the doc comment for the command"]
 fn a_million_step_soak_ends_with_flat_memory_and_no_non_finite_value() {
     let mut opts = options(1_000_000, 50_000, "million");
     opts.threads = 1;

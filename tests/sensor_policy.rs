@@ -1,58 +1,17 @@
 //! NaN and infinite sensor readings: refused by default, or skipped on
 //! request, and never learned from either way.
 
-use horde::features::{TileCoderBuilder, TileGroup};
-use horde::horde::{ControlSpec, SensorPolicy};
-use horde::learn::{Answer, Learner, StepSize, Target};
-use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
-use horde::{DemonId, DemonSpec, Error, Horde};
+use horde::horde::SensorPolicy;
+use horde::question::ActionTaken;
+use horde::{DemonId, Error, Horde};
 
 mod common;
 use common::Lcg;
+use common::kinds::bits;
 
-/// TD, true online TD, off-policy GTD, Autostep and a control demon over three sensors.
+/// Every kind of demon (`common::kinds`), with `policy`.
 fn horde(policy: SensorPolicy) -> Horde {
-    let coder = TileCoderBuilder::new(3, 4)
-        .group(TileGroup::single(0, 0.0, 1.0, 6))
-        .group(TileGroup::joint(&[(1, 0.0, 1.0, 4), (2, 0.0, 1.0, 4)]))
-        .bias(true)
-        .build()
-        .unwrap();
-    let mut b = Horde::builder(coder).threads(1).sensor_policy(policy);
-    let a = StepSize::PerActive(0.1);
-    let q = |c: usize, g: f64| Question::new(Cumulant::Sensor(c), g);
-    b.add(DemonSpec::new("td", q(0, 0.9), Answer::td(0.8, a)))
-        .unwrap();
-    b.add(DemonSpec::new(
-        "true online",
-        q(1, 0.8),
-        Answer::td(0.9, a).with_learner(Learner::TrueOnline),
-    ))
-    .unwrap();
-    b.add(DemonSpec::new(
-        "gtd",
-        q(2, 0.9).with_policy(TargetPolicy::Fixed(1)),
-        Answer::gtd(0.5, a, StepSize::PerActive(0.01)),
-    ))
-    .unwrap();
-    b.add(DemonSpec::new(
-        "autostep",
-        q(0, 0.7),
-        Answer::td(0.9, a).with_learner(Learner::Autostep),
-    ))
-    .unwrap();
-    b.add_control(ControlSpec {
-        name: "control".into(),
-        cumulant: Cumulant::Sensor(1),
-        continuation: StateValue::Constant(0.9),
-        lambda: StateValue::Constant(0.5),
-        target: Target::Greedy,
-        alpha: a,
-        beta: StepSize::PerActive(0.01),
-        actions: 2,
-    })
-    .unwrap();
-    b.build().unwrap()
+    common::kinds::every_kind_with(common::kinds::average("average"), policy)
 }
 
 /// A stream with NaN and infinite readings: alone, in runs, and right
@@ -77,19 +36,6 @@ fn stream() -> Vec<(Vec<f64>, ActionTaken, bool)> {
 
 fn finite(o: &[f64]) -> bool {
     o.iter().all(|v| v.is_finite())
-}
-
-fn bits(h: &Horde) -> Vec<u64> {
-    let mut v: Vec<u64> = h.predictions().iter().map(|p| p.to_bits()).collect();
-    for i in 0..h.len() {
-        if let Some(w) = h.weights(DemonId(i)) {
-            v.extend(w.iter().map(|w| w.to_bits()));
-        }
-        if let Some(q) = h.action_values(DemonId(i)) {
-            v.extend(q.iter().map(|q| q.to_bits()));
-        }
-    }
-    v
 }
 
 #[test]

@@ -2,7 +2,7 @@
 
 use horde::checkpoint;
 use horde::features::{TileCoder, TileCoderBuilder, TileGroup};
-use horde::horde::{ControlSpec, Demon, PlainDemon, RupeeParams, Transition};
+use horde::horde::{ControlSpec, Demon, PlainDemon, RupeeParams, SensorPolicy, Transition};
 use horde::learn::{Answer, Learner, StepSize, Target, Trace};
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonId, DemonSpec, Horde};
@@ -71,12 +71,17 @@ pub fn coder() -> TileCoder {
 /// Autostep, a plain reference demon), a user-written demon and a RUPEE
 /// monitor. `user` is the user-written demon.
 pub fn every_kind(user: Box<dyn Demon>) -> Horde {
+    every_kind_with(user, SensorPolicy::Reject)
+}
+
+/// [`every_kind`] with the given sensor policy.
+pub fn every_kind_with(user: Box<dyn Demon>, policy: SensorPolicy) -> Horde {
     let features = coder();
     let (n, m) = (
         horde::features::FeatureMap::len(&features),
         horde::features::FeatureMap::max_active(&features),
     );
-    let mut b = Horde::builder(features).threads(1);
+    let mut b = Horde::builder(features).threads(1).sensor_policy(policy);
     let a = StepSize::PerActive(0.1);
     let q = |c: usize, g: f64| Question::new(Cumulant::Sensor(c), g);
     let td = b

@@ -502,3 +502,38 @@ fn a_feature_map_that_writes_unsorted_repeated_or_out_of_range_indices_is_refuse
         );
     }
 }
+
+/// A feature map whose column order is not a permutation of its features.
+struct BadOrder(Vec<u32>);
+
+impl FeatureMap for BadOrder {
+    fn len(&self) -> usize {
+        4
+    }
+    fn max_active(&self) -> usize {
+        1
+    }
+    fn sensors(&self) -> usize {
+        1
+    }
+    fn active(&self, _observation: &[f64], out: &mut Vec<u32>) {
+        out.clear();
+        out.push(0);
+    }
+    fn column_order(&self) -> Option<Vec<u32>> {
+        Some(self.0.clone())
+    }
+}
+
+#[test]
+fn a_column_order_that_is_not_a_permutation_is_refused_when_the_horde_is_built() {
+    for bad in [vec![0, 1, 2], vec![0, 1, 1, 3], vec![0, 1, 2, 4]] {
+        let mut b = Horde::builder(BadOrder(bad.clone()));
+        b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
+        let (w, y) = invalid(b.build().err().unwrap());
+        assert_eq!(w, "feature map: column_order", "{bad:?}: {y}");
+    }
+    let mut b = Horde::builder(BadOrder(vec![3, 1, 0, 2]));
+    b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
+    assert!(b.build().is_ok(), "a permutation is taken");
+}

@@ -55,6 +55,8 @@ pub struct TraceSize {
     pub gamma: f64,
     /// Mean nonzero trace entries over the timed steps.
     pub mean_nnz: f64,
+    /// How the group holds its trace (what `auto` picked, or the forced method).
+    pub method: TraceMethod,
 }
 
 /// The figures of one bench run.
@@ -201,6 +203,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .map(|(g, &n)| TraceSize {
             gamma: g.gamma.unwrap_or(f64::NAN),
             mean_nnz: n / opts.steps as f64,
+            method: g.method,
         })
         .collect();
     let demons_total: usize = groups.iter().map(|g| g.demons).sum();
@@ -336,7 +339,15 @@ impl BenchReport {
             row(
                 &mut s,
                 &format!("trace nnz, gamma {}", t.gamma),
-                format!("{:.0}", t.mean_nnz),
+                format!(
+                    "{:.0} ({})",
+                    t.mean_nnz,
+                    match t.method {
+                        TraceMethod::Direct { .. } => "direct",
+                        TraceMethod::Deferred { .. } => "deferred",
+                        TraceMethod::Auto => "auto",
+                    }
+                ),
             );
         }
         row(

@@ -441,6 +441,43 @@ pub(crate) struct GroupState {
     blocks: Vec<BlockState>,
 }
 
+/// [`GroupState`] borrowed from a group: it encodes to the same bytes
+/// without copying the weights, so saving holds no second copy of them.
+#[derive(serde::Serialize)]
+pub(crate) struct GroupStateView<'a> {
+    idx: std::borrow::Cow<'a, [u32]>,
+    val: std::borrow::Cow<'a, [f64]>,
+    epoch: Vec<u64>,
+    scale: f64,
+    alpha_t: f64,
+    cur: u64,
+    oldest: u64,
+    pi: Vec<f64>,
+    blocks: Vec<BlockStateView<'a>>,
+}
+
+/// [`BlockState`] borrowed from a block (field for field).
+#[derive(serde::Serialize)]
+struct BlockStateView<'a> {
+    #[serde(serialize_with = "f32_slice")]
+    w: &'a [f32],
+    v: &'a [f64],
+    v_old: &'a [f64],
+    s: &'a [f64],
+    r: Vec<f64>,
+    #[serde(serialize_with = "f32_slice")]
+    h: &'a [f32],
+    g: &'a [f64],
+    delta_mean: &'a [f64],
+    delta_sq: &'a [f64],
+    nonfinite: &'a [Option<u64>],
+    delta: &'a [f64],
+}
+
+fn f32_slice<S: serde::Serializer>(v: &&[f32], s: S) -> std::result::Result<S::Ok, S::Error> {
+    crate::checkpoint::f32s::serialize(v, s)
+}
+
 /// A group of demons with one shared trace.
 pub(crate) struct Group {
     pub key: GroupKey,
@@ -664,7 +701,40 @@ impl Group {
         self.blocks[block].reset(slot, self.features);
     }
 
+    /// What the group has learned, borrowed for encoding (the same bytes as [`export`](Self::export)).
+    pub fn view(&self) -> GroupStateView<'_> {
+        use std::borrow::Cow;
+        let mut view = GroupStateView {
+            idx: Cow::Borrowed(&self.trace.idx),
+            val: Cow::Borrowed(&self.trace.val),
+            epoch: Vec::new(),
+            scale: self.trace.scale,
+            alpha_t: self.alpha_t,
+            cur: 0,
+            oldest: 0,
+            pi: Vec::new(),
+            blocks: Vec::new(),
+        };
+        let closed = if self.deferred() {
+            let tr = &self.epochs;
+            let support = (0..tr.coef.len()).filter(|&j| tr.coef[j] != 0.0);
+            view.idx = Cow::Owned(support.clone().map(|j| j as u32).collect());
+            view.val = Cow::Owned(support.clone().map(|j| tr.coef[j]).collect());
+            view.epoch = support.map(|j| tr.epoch[j]).collect();
+            view.scale = tr.scale;
+            view.cur = tr.cur;
+            view.oldest = tr.oldest;
+            view.pi = (tr.oldest..=tr.cur).map(|k| tr.pi(k)).collect();
+            tr.oldest..tr.cur
+        } else {
+            0..0
+        };
+        view.blocks = self.blocks.iter().map(|b| b.view(closed.clone())).collect();
+        view
+    }
+
     /// A copy of what the group has learned.
+    #[cfg(test)]
     pub fn export(&self) -> GroupState {
         let mut state = GroupState {
             idx: self.trace.idx.clone(),
@@ -1054,6 +1124,23 @@ impl Block {
         &self.r[slot(k) as usize * self.len..][..self.len]
     }
 
+    fn view(&self, closed: std::ops::Range<u64>) -> BlockStateView<'_> {
+        BlockStateView {
+            w: &self.w,
+            v: &self.v,
+            v_old: &self.v_old,
+            s: &self.s,
+            r: closed.flat_map(|k| self.ring(k).iter().copied()).collect(),
+            h: &self.h,
+            g: &self.g,
+            delta_mean: &self.delta_mean,
+            delta_sq: &self.delta_sq,
+            nonfinite: &self.nonfinite,
+            delta: &self.delta,
+        }
+    }
+
+    #[cfg(test)]
     fn export(&self, closed: std::ops::Range<u64>) -> BlockState {
         BlockState {
             w: self.w.to_vec(),
@@ -1295,5 +1382,37 @@ impl Block {
         kernels::add(&mut self.w, len, input.x_next, &sc.w_next);
         kernels::axpy(&mut self.h, len, &plan.cols, &plan.a, &sc.h_trace);
         kernels::add(&mut self.h, len, input.x, &sc.h_now);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use crate::horde::TraceMethod;
+
+    /// Saving encodes a borrowed view; loading decodes a `GroupState`: the
+    /// two must be the same bytes, for direct and deferred groups with
+    /// closed epochs in their ring.
+    #[test]
+    fn a_groups_borrowed_view_encodes_to_the_bytes_of_its_copy() {
+        for method in [
+            TraceMethod::Auto,
+            TraceMethod::DIRECT,
+            TraceMethod::Deferred { rebase_below: 0.5 },
+        ] {
+            let mut h = crate::bench::nexting_horde(100, 1, 1, method).unwrap();
+            let mut sensors = crate::workload::Sensors::new(3);
+            h.start(sensors.values()).unwrap();
+            for _ in 0..60 {
+                h.step(sensors.step(), false).unwrap();
+            }
+            for g in &h.groups {
+                let view = crate::checkpoint::to_bytes(&g.view()).unwrap();
+                let copy = crate::checkpoint::to_bytes(&g.export()).unwrap();
+                assert!(view == copy, "{method:?}: the encodings differ");
+                if matches!(g.method, TraceMethod::Deferred { .. }) {
+                    assert!(g.epochs.cur > g.epochs.oldest, "closed epochs are encoded");
+                }
+            }
+        }
     }
 }

@@ -697,7 +697,7 @@ impl Horde {
     /// previous file at `path` survives a failed or interrupted write.
     ///
     /// The state is streamed to the file one trace-sharing group at a time,
-    /// so saving needs at most one group's worth of extra memory.
+    /// encoded from where it lies: saving copies no weights.
     ///
     /// A user-written demon that cannot save its state
     /// ([`Demon::save_state`] returns `None`) makes the save fail with an
@@ -773,7 +773,7 @@ impl Horde {
     ) -> Result<()> {
         w.put(head)?;
         for g in &self.groups {
-            w.put(&g.export())?;
+            w.put(&g.view())?;
         }
         Ok(())
     }

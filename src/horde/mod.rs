@@ -398,8 +398,11 @@ impl HordeBuilder {
     }
 }
 
-/// Below this many weight updates per step the horde runs on the calling thread.
-const PARALLEL_MIN_WORK: usize = 1 << 16;
+/// Below this many weight updates per step the horde runs on the calling
+/// thread: waking the pool costs more than it saves. On the nexting workload
+/// 1,000 demons (457k updates, 0.18 ms) ran faster on one thread of two, 2,000
+/// demons faster on both.
+const PARALLEL_MIN_WORK: usize = 1 << 19;
 
 /// Thousands of demons learning from one stream; see the [module docs](self).
 pub struct Horde {

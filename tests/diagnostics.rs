@@ -134,7 +134,11 @@ fn a_non_finite_demon_is_flagged_and_leaves_the_others_untouched() {
     run(&mut with, &mut r1, 500, false, |_| {});
     run(&mut without, &mut r2, 500, false, |_| {});
     poison.store(true, Ordering::Relaxed);
-    run(&mut with, &mut r1, 10, false, |_| {});
+    let mut at_freeze = None;
+    run(&mut with, &mut r1, 10, false, |h| {
+        at_freeze.get_or_insert_with(|| h.weights(bad).unwrap());
+    });
+    let at_freeze = at_freeze.unwrap();
     poison.store(false, Ordering::Relaxed);
     run(&mut with, &mut r1, 500, false, |_| {});
     run(&mut without, &mut r2, 10, false, |_| {});
@@ -144,6 +148,12 @@ fn a_non_finite_demon_is_flagged_and_leaves_the_others_untouched() {
     // Contained: frozen at its last finite weights, not poisoned.
     let w = with.weights(bad).unwrap();
     assert!(w.iter().all(|x| x.is_finite()) && w.iter().any(|&x| x != 0.0));
+    assert!(
+        w.iter()
+            .zip(&at_freeze)
+            .all(|(a, b)| a.to_bits() == b.to_bits()),
+        "the frozen demon's weights stay exactly as they were"
+    );
     assert!(with.prediction(bad).is_finite());
     with.reset(bad).unwrap();
     assert!(with.nonfinite().is_empty());

@@ -852,6 +852,7 @@ impl Group {
                 plan: &self.plan,
                 learner: self.key.learner,
                 deferred: matches!(self.method, TraceMethod::Deferred { .. }),
+                epochs: &self.epochs,
             },
             &mut self.blocks,
         )
@@ -997,6 +998,8 @@ pub(crate) struct GroupView<'a> {
     plan: &'a Plan,
     learner: Learner,
     deferred: bool,
+    /// The deferred trace as the plan left it (e_{t+1}).
+    epochs: &'a EpochTrace,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -1336,6 +1339,37 @@ impl Block {
                 &self.s,
             );
             self.close_epoch(&plan.close);
+        }
+        if view.deferred {
+            for i in 0..self.len {
+                if self.nonfinite[i] == Some(input.step) {
+                    self.materialize(i, view.epochs);
+                }
+            }
+        }
+    }
+
+    /// Moves demon i's deferred weight into U (U_i += c (R'_k + π S_i) over the
+    /// trace, as [`Group::weights`] sums it) and zeroes its S and R': a demon
+    /// frozen this way keeps exactly these f32 weights, since every later
+    /// update of U scales its zero S. O(n), once per frozen demon.
+    fn materialize(&mut self, i: usize, tr: &EpochTrace) {
+        let len = self.len;
+        for (j, (&c, &k)) in tr.coef.iter().zip(&tr.epoch).enumerate() {
+            if c == 0.0 {
+                continue;
+            }
+            let share = if k == tr.cur {
+                self.s[i]
+            } else {
+                self.ring(k)[i] + tr.pi(k) * self.s[i]
+            };
+            let u = &mut self.w[j * len + i];
+            *u = (f64::from(*u) + c * share) as f32;
+        }
+        self.s[i] = 0.0;
+        for r in self.r.chunks_exact_mut(len) {
+            r[i] = 0.0;
         }
     }
 

@@ -470,8 +470,9 @@ fn a_horde_whose_weights_cannot_fit_in_memory_is_refused_before_allocating() {
     assert!(w == "horde" && y.contains("GiB"), "{w}: {y}");
 }
 
-/// A feature map that breaks its contract: indices out of order and out of range.
-struct Broken(Vec<u32>);
+/// A feature map that breaks its contract: indices out of order or out of
+/// range, or a column order that is not a permutation.
+struct Broken(Vec<u32>, Option<Vec<u32>>);
 
 impl FeatureMap for Broken {
     fn len(&self) -> usize {
@@ -487,12 +488,15 @@ impl FeatureMap for Broken {
         out.clear();
         out.extend_from_slice(&self.0);
     }
+    fn column_order(&self) -> Option<Vec<u32>> {
+        self.1.clone()
+    }
 }
 
 #[test]
 fn a_feature_map_that_writes_unsorted_repeated_or_out_of_range_indices_is_refused_at_the_step() {
     for bad in [vec![3, 1], vec![2, 2], vec![1, 8]] {
-        let mut b = Horde::builder(Broken(bad.clone()));
+        let mut b = Horde::builder(Broken(bad.clone(), None));
         b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
         let mut h = b.build().unwrap();
         let (w, y) = invalid(h.start(&[0.5]).unwrap_err());
@@ -503,37 +507,19 @@ fn a_feature_map_that_writes_unsorted_repeated_or_out_of_range_indices_is_refuse
     }
 }
 
-/// A feature map whose column order is not a permutation of its features.
-struct BadOrder(Vec<u32>);
-
-impl FeatureMap for BadOrder {
-    fn len(&self) -> usize {
-        4
-    }
-    fn max_active(&self) -> usize {
-        1
-    }
-    fn sensors(&self) -> usize {
-        1
-    }
-    fn active(&self, _observation: &[f64], out: &mut Vec<u32>) {
-        out.clear();
-        out.push(0);
-    }
-    fn column_order(&self) -> Option<Vec<u32>> {
-        Some(self.0.clone())
-    }
-}
-
 #[test]
 fn a_column_order_that_is_not_a_permutation_is_refused_when_the_horde_is_built() {
-    for bad in [vec![0, 1, 2], vec![0, 1, 1, 3], vec![0, 1, 2, 4]] {
-        let mut b = Horde::builder(BadOrder(bad.clone()));
+    for bad in [
+        (0..7).collect(),
+        vec![0, 1, 1, 3, 4, 5, 6, 7],
+        vec![0, 1, 2, 3, 4, 5, 6, 8],
+    ] {
+        let mut b = Horde::builder(Broken(vec![0], Some(bad.clone())));
         b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
         let (w, y) = invalid(b.build().err().unwrap());
         assert_eq!(w, "feature map: column_order", "{bad:?}: {y}");
     }
-    let mut b = Horde::builder(BadOrder(vec![3, 1, 0, 2]));
+    let mut b = Horde::builder(Broken(vec![0], Some(vec![3, 1, 0, 2, 7, 6, 5, 4])));
     b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
     assert!(b.build().is_ok(), "a permutation is taken");
 }

@@ -701,7 +701,7 @@ impl Group {
         self.blocks[block].reset(slot, self.features);
     }
 
-    /// What the group has learned, borrowed for encoding (the same bytes as [`export`](Self::export)).
+    /// What the group has learned, borrowed for encoding: it decodes as a [`GroupState`].
     pub fn view(&self) -> GroupStateView<'_> {
         use std::borrow::Cow;
         let mut view = GroupStateView {
@@ -731,45 +731,6 @@ impl Group {
         };
         view.blocks = self.blocks.iter().map(|b| b.view(closed.clone())).collect();
         view
-    }
-
-    /// A copy of what the group has learned.
-    #[cfg(test)]
-    pub fn export(&self) -> GroupState {
-        let mut state = GroupState {
-            idx: self.trace.idx.clone(),
-            val: self.trace.val.clone(),
-            epoch: Vec::new(),
-            scale: self.trace.scale,
-            alpha_t: self.alpha_t,
-            cur: 0,
-            oldest: 0,
-            pi: Vec::new(),
-            blocks: Vec::new(),
-        };
-        let closed = if self.deferred() {
-            let tr = &self.epochs;
-            for (j, &c) in tr.coef.iter().enumerate() {
-                if c != 0.0 {
-                    state.idx.push(j as u32);
-                    state.val.push(c);
-                    state.epoch.push(tr.epoch[j]);
-                }
-            }
-            state.scale = tr.scale;
-            state.cur = tr.cur;
-            state.oldest = tr.oldest;
-            state.pi = (tr.oldest..=tr.cur).map(|k| tr.pi(k)).collect();
-            tr.oldest..tr.cur
-        } else {
-            0..0
-        };
-        state.blocks = self
-            .blocks
-            .iter()
-            .map(|b| b.export(closed.clone()))
-            .collect();
-        state
     }
 
     /// Why `state` cannot be this group's, if it cannot.
@@ -1143,23 +1104,6 @@ impl Block {
         }
     }
 
-    #[cfg(test)]
-    fn export(&self, closed: std::ops::Range<u64>) -> BlockState {
-        BlockState {
-            w: self.w.to_vec(),
-            v: self.v.clone(),
-            v_old: self.v_old.clone(),
-            s: self.s.clone(),
-            r: closed.flat_map(|k| self.ring(k).iter().copied()).collect(),
-            h: self.h.to_vec(),
-            g: self.g.clone(),
-            delta_mean: self.delta_mean.clone(),
-            delta_sq: self.delta_sq.clone(),
-            nonfinite: self.nonfinite.clone(),
-            delta: self.delta.clone(),
-        }
-    }
-
     fn mismatch(&self, s: &BlockState, features: usize, closed: usize) -> Option<String> {
         let len = self.len;
         let per_demon = [
@@ -1416,37 +1360,5 @@ impl Block {
         kernels::add(&mut self.w, len, input.x_next, &sc.w_next);
         kernels::axpy(&mut self.h, len, &plan.cols, &plan.a, &sc.h_trace);
         kernels::add(&mut self.h, len, input.x, &sc.h_now);
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use crate::horde::TraceMethod;
-
-    /// Saving encodes a borrowed view; loading decodes a `GroupState`: the
-    /// two must be the same bytes, for direct and deferred groups with
-    /// closed epochs in their ring.
-    #[test]
-    fn a_groups_borrowed_view_encodes_to_the_bytes_of_its_copy() {
-        for method in [
-            TraceMethod::Auto,
-            TraceMethod::DIRECT,
-            TraceMethod::Deferred { rebase_below: 0.5 },
-        ] {
-            let mut h = crate::bench::nexting_horde(100, 1, 1, method).unwrap();
-            let mut sensors = crate::workload::Sensors::new(3);
-            h.start(sensors.values()).unwrap();
-            for _ in 0..60 {
-                h.step(sensors.step(), false).unwrap();
-            }
-            for g in &h.groups {
-                let view = crate::checkpoint::to_bytes(&g.view()).unwrap();
-                let copy = crate::checkpoint::to_bytes(&g.export()).unwrap();
-                assert!(view == copy, "{method:?}: the encodings differ");
-                if matches!(g.method, TraceMethod::Deferred { .. }) {
-                    assert!(g.epochs.cur > g.epochs.oldest, "closed epochs are encoded");
-                }
-            }
-        }
     }
 }

@@ -151,12 +151,60 @@ fn check_dense(features: usize, x_t: &[f64], x_tp1: &[f64]) {
     );
 }
 
+/// The methods the off-policy learners below share, all on their `learn`:
+/// `predict` and `update` for binary features, `predict_dense` and
+/// `update_dense` for dense ones, and (with a trace) `start`.
+macro_rules! off_policy_api {
+    ($name:ident $(, trace $e:ident)?) => {
+        impl $name {
+            $(
+                /// Forgets the trace: call at the start of every episode.
+                pub fn start(&mut self) {
+                    self.$e.iter_mut().for_each(|e| *e = 0.0);
+                }
+            )?
+
+            /// The prediction w . x for binary features.
+            pub fn predict(&self, x: &[u32]) -> f64 {
+                dot(&self.w, x)
+            }
+
+            /// The prediction w . x for dense features.
+            pub fn predict_dense(&self, x: &[f64]) -> f64 {
+                x.dot(&self.w)
+            }
+
+            /// Learns from x_t -> x_{t+1} (binary features); returns delta_t.
+            pub fn update(&mut self, x_t: &[u32], x_tp1: &[u32], s: OffPolicySignals) -> f64 {
+                self.learn(x_t, x_tp1, &s)
+            }
+
+            /// [`update`](Self::update) for dense features.
+            ///
+            /// Panics if a vector's length is not the number of features.
+            pub fn update_dense(&mut self, x_t: &[f64], x_tp1: &[f64], s: OffPolicySignals) -> f64 {
+                check_dense(self.w.len(), x_t, x_tp1);
+                self.learn(x_t, x_tp1, &s)
+            }
+        }
+    };
+}
+
+off_policy_api!(GtdLambda, trace e);
+off_policy_api!(Tdc);
+off_policy_api!(OffPolicyTd, trace e);
+
 /// One demon's GTD(lambda) (Maei & Sutton 2010; Maei 2011): weights w,
 /// secondary weights h and the importance-weighted trace e, all dense.
 ///
 /// Converges off-policy with linear features to the fixed point of the
 /// projected lambda-return Bellman operator of the target policy, where
-/// semi-gradient TD may diverge.
+/// semi-gradient TD may diverge. A step from x_t to x_{t+1}:
+///
+/// e_t = rho_t (x_t + gamma_t lambda_t e_{t-1});
+/// delta_t = r + gamma_{t+1} w . x_{t+1} - w . x_t;
+/// w += alpha (delta_t e_t - gamma_{t+1} (1 - lambda_{t+1}) (e_t . h) x_{t+1});
+/// h += beta (delta_t e_t - (h . x_t) x_t).
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct GtdLambda {
     /// Weights: the prediction is w . x.
@@ -176,39 +224,6 @@ impl GtdLambda {
             h: vec![0.0; features],
             e: vec![0.0; features],
         })
-    }
-
-    /// Forgets the trace: call at the start of every episode.
-    pub fn start(&mut self) {
-        self.e.iter_mut().for_each(|e| *e = 0.0);
-    }
-
-    /// The prediction w . x for binary features.
-    pub fn predict(&self, x: &[u32]) -> f64 {
-        dot(&self.w, x)
-    }
-
-    /// The prediction w . x for dense features.
-    pub fn predict_dense(&self, x: &[f64]) -> f64 {
-        x.dot(&self.w)
-    }
-
-    /// Learns from x_t -> x_{t+1} (binary features); returns delta_t.
-    ///
-    /// e_t = rho_t (x_t + gamma_t lambda_t e_{t-1});
-    /// delta_t = r + gamma_{t+1} w . x_{t+1} - w . x_t;
-    /// w += alpha (delta_t e_t - gamma_{t+1} (1 - lambda_{t+1}) (e_t . h) x_{t+1});
-    /// h += beta (delta_t e_t - (h . x_t) x_t).
-    pub fn update(&mut self, x_t: &[u32], x_tp1: &[u32], s: OffPolicySignals) -> f64 {
-        self.learn(x_t, x_tp1, &s)
-    }
-
-    /// [`GtdLambda::update`] for dense features.
-    ///
-    /// Panics if a vector's length is not the number of features.
-    pub fn update_dense(&mut self, x_t: &[f64], x_tp1: &[f64], s: OffPolicySignals) -> f64 {
-        check_dense(self.w.len(), x_t, x_tp1);
-        self.learn(x_t, x_tp1, &s)
     }
 
     fn learn<X: FeatureVector + ?Sized>(
@@ -249,29 +264,6 @@ impl Tdc {
             w: vec![0.0; features],
             h: vec![0.0; features],
         })
-    }
-
-    /// The prediction w . x for binary features.
-    pub fn predict(&self, x: &[u32]) -> f64 {
-        dot(&self.w, x)
-    }
-
-    /// The prediction w . x for dense features.
-    pub fn predict_dense(&self, x: &[f64]) -> f64 {
-        x.dot(&self.w)
-    }
-
-    /// Learns from x_t -> x_{t+1} (binary features); returns delta_t.
-    pub fn update(&mut self, x_t: &[u32], x_tp1: &[u32], s: OffPolicySignals) -> f64 {
-        self.learn(x_t, x_tp1, &s)
-    }
-
-    /// [`Tdc::update`] for dense features.
-    ///
-    /// Panics if a vector's length is not the number of features.
-    pub fn update_dense(&mut self, x_t: &[f64], x_tp1: &[f64], s: OffPolicySignals) -> f64 {
-        check_dense(self.w.len(), x_t, x_tp1);
-        self.learn(x_t, x_tp1, &s)
     }
 
     fn learn<X: FeatureVector + ?Sized>(
@@ -316,34 +308,6 @@ impl OffPolicyTd {
             w: vec![0.0; features],
             e: vec![0.0; features],
         })
-    }
-
-    /// Forgets the trace: call at the start of every episode.
-    pub fn start(&mut self) {
-        self.e.iter_mut().for_each(|e| *e = 0.0);
-    }
-
-    /// The prediction w . x for binary features.
-    pub fn predict(&self, x: &[u32]) -> f64 {
-        dot(&self.w, x)
-    }
-
-    /// The prediction w . x for dense features.
-    pub fn predict_dense(&self, x: &[f64]) -> f64 {
-        x.dot(&self.w)
-    }
-
-    /// Learns from x_t -> x_{t+1} (binary features); returns delta_t.
-    pub fn update(&mut self, x_t: &[u32], x_tp1: &[u32], s: OffPolicySignals) -> f64 {
-        self.learn(x_t, x_tp1, &s)
-    }
-
-    /// [`OffPolicyTd::update`] for dense features.
-    ///
-    /// Panics if a vector's length is not the number of features.
-    pub fn update_dense(&mut self, x_t: &[f64], x_tp1: &[f64], s: OffPolicySignals) -> f64 {
-        check_dense(self.w.len(), x_t, x_tp1);
-        self.learn(x_t, x_tp1, &s)
     }
 
     fn learn<X: FeatureVector + ?Sized>(

@@ -377,12 +377,9 @@ impl<C: TimeSource> AsyncEnv for HallwayWorld<C> {
         ep.pending = 0.0;
         out.sensors.clear();
         out.sensors.extend([f64::from(u8::from(wall)), x, y]);
-        out.time = now;
-        out.reward = reward;
-        out.terminated = self.log.ended();
-        out.truncated = false;
-        out.control_state = if wall { WALL } else { OPENING };
-        self.log.record_observation(now, out.control_state, reward);
+        let ended = self.log.ended();
+        self.log
+            .hand_out(out, now, reward, ended, if wall { WALL } else { OPENING });
         Ok(())
     }
 

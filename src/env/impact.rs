@@ -346,12 +346,8 @@ impl<C: TimeSource> AsyncEnv for ImpactPrevention<C> {
         } else {
             0.0
         });
-        out.time = now;
-        out.reward = reward;
-        out.terminated = end.is_some();
-        out.truncated = false;
-        out.control_state = if pressed { EMERGENCY } else { NORMAL };
-        self.log.record_observation(now, out.control_state, reward);
+        let state = if pressed { EMERGENCY } else { NORMAL };
+        self.log.hand_out(out, now, reward, end.is_some(), state);
         Ok(())
     }
 

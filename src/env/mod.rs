@@ -353,7 +353,25 @@ impl EpisodeLog {
     }
 
     /// Records an observation handed out (after any onset up to `t` was noted).
-    pub(crate) fn record_observation(&mut self, t: Time, control_state: u32, reward: f64) {
+    /// Completes `out` (its sensors written) as the observation handed out at
+    /// `t`, and records it.
+    pub(crate) fn hand_out(
+        &mut self,
+        out: &mut Observation,
+        t: Time,
+        reward: f64,
+        terminated: bool,
+        control_state: u32,
+    ) {
+        out.time = t;
+        out.reward = reward;
+        out.terminated = terminated;
+        out.truncated = false;
+        out.control_state = control_state;
+        self.record_observation(t, control_state, reward);
+    }
+
+    fn record_observation(&mut self, t: Time, control_state: u32, reward: f64) {
         self.observation_count += 1;
         self.reward += reward;
         if self.observations.len() < self.record_limit {

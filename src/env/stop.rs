@@ -310,12 +310,8 @@ impl<C: TimeSource> AsyncEnv for EmergencyStop<C> {
             temperature_phase: self.temperature_phase,
         };
         p.sensors(&arm, &mut out.sensors);
-        out.time = now;
-        out.reward = reward;
-        out.terminated = end.is_some();
-        out.truncated = false;
-        out.control_state = if emergency { EMERGENCY } else { NORMAL };
-        self.log.record_observation(now, out.control_state, reward);
+        let state = if emergency { EMERGENCY } else { NORMAL };
+        self.log.hand_out(out, now, reward, end.is_some(), state);
         Ok(())
     }
 

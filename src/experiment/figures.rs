@@ -15,6 +15,7 @@
 use std::error::Error as StdError;
 use std::path::Path;
 
+use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
 use plotters::element::DashedPathElement;
@@ -165,18 +166,12 @@ pub fn reward_boxplots(path: &Path, load_labels: &[String], series: &[Series]) -
             .x_label_area_size(30 + 17 * label_lines as u32 + 12)
             .y_label_area_size(80)
             .build_cartesian_2d(-0.5..(groups.max(1) as f64 - 0.5), lo..hi)?;
-        chart
-            .configure_mesh()
+        house_style(&mut chart.configure_mesh())
             .x_labels(0)
             .disable_x_mesh()
             .y_label_formatter(&tick)
             .x_desc("learning-step load (demons, measured step)")
             .y_desc("summed reward, last 10 episodes")
-            .label_style(font(LABEL))
-            .axis_desc_style(font(DESC))
-            .bold_line_style(GRID_BOLD.stroke_width(1))
-            .light_line_style(GRID_LIGHT.stroke_width(1))
-            .max_light_lines(3)
             .draw()?;
         let area = chart.plotting_area();
         for g in 1..groups {
@@ -271,17 +266,11 @@ pub fn reaction_vs_load(path: &Path, series: &[(String, Vec<ReactionPoint>)]) ->
             .x_label_area_size(58)
             .y_label_area_size(80)
             .build_cartesian_2d(x_min..x_max, y_lo..y_hi)?;
-        chart
-            .configure_mesh()
+        house_style(&mut chart.configure_mesh())
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
             .x_desc("measured learning step (ms)")
             .y_desc("reaction time (ms)")
-            .label_style(font(LABEL))
-            .axis_desc_style(font(DESC))
-            .bold_line_style(GRID_BOLD.stroke_width(1))
-            .light_line_style(GRID_LIGHT.stroke_width(1))
-            .max_light_lines(3)
             .draw()?;
         let area = chart.plotting_area();
         for (slope, dash) in [(0.5, 9), (1.5, 3)] {
@@ -365,19 +354,13 @@ pub fn failed_stops(path: &Path, conditions: &[(String, usize)]) -> Result<()> {
                 String::new()
             }
         };
-        chart
-            .configure_mesh()
+        house_style(&mut chart.configure_mesh())
             .x_labels(0)
             .disable_x_mesh()
             .y_labels((y_top + 1).min(11))
             .y_label_formatter(&integers)
             .x_desc("condition")
             .y_desc("failed stops (broken eggs)")
-            .label_style(font(LABEL))
-            .axis_desc_style(font(DESC))
-            .bold_line_style(GRID_BOLD.stroke_width(1))
-            .light_line_style(GRID_LIGHT.stroke_width(1))
-            .max_light_lines(3)
             .draw()?;
         let area = chart.plotting_area();
         for (i, (label, count)) in conditions.iter().enumerate() {
@@ -446,17 +429,11 @@ pub fn event_times(path: &Path, conditions: &[(String, Vec<f64>, Vec<f64>)]) -> 
             .x_label_area_size(58)
             .y_label_area_size((label_width + 24).clamp(60, 320) as u32)
             .build_cartesian_2d(lo..hi, -0.5..(n.max(1) as f64 - 0.5))?;
-        chart
-            .configure_mesh()
+        house_style(&mut chart.configure_mesh())
             .y_labels(0)
             .disable_y_mesh()
             .x_label_formatter(&tick)
             .x_desc("time since the arm began moving (ms)")
-            .label_style(font(LABEL))
-            .axis_desc_style(font(DESC))
-            .bold_line_style(GRID_BOLD.stroke_width(1))
-            .light_line_style(GRID_LIGHT.stroke_width(1))
-            .max_light_lines(3)
             .draw()?;
         let area = chart.plotting_area();
         let y_top = n.max(1) as f64 - 0.5;
@@ -536,6 +513,17 @@ fn lighten(c: RGBColor, t: f64) -> RGBColor {
 fn darken(c: RGBColor) -> RGBColor {
     let mix = |v: u8| (v as f64 * 0.55).round() as u8;
     RGBColor(mix(c.0), mix(c.1), mix(c.2))
+}
+
+/// The mesh style every figure shares: fonts, grid lines.
+fn house_style<'m, 'a, 'b, X: Ranged, Y: Ranged, DB: DrawingBackend>(
+    m: &'m mut MeshStyle<'a, 'b, X, Y, DB>,
+) -> &'m mut MeshStyle<'a, 'b, X, Y, DB> {
+    m.label_style(font(LABEL))
+        .axis_desc_style(font(DESC))
+        .bold_line_style(GRID_BOLD.stroke_width(1))
+        .light_line_style(GRID_LIGHT.stroke_width(1))
+        .max_light_lines(3)
 }
 
 fn font(size: f64) -> TextStyle<'static> {

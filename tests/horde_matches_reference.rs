@@ -266,3 +266,69 @@ fn nexting_coder_shape() {
     assert_eq!(c.len(), 5929);
     assert_eq!(c.max_active(), 457);
 }
+
+/// Importance ratios of 2 with gamma lambda near 0.8 make the trace grow
+/// along runs of the target's action: its scale P passes 16 and the epoch
+/// closes upwards too (and a ratio of 0 cuts it), still matching the
+/// per-demon reference.
+#[test]
+fn a_growing_off_policy_trace_closes_epochs_upwards_and_matches_reference() {
+    let spec = |i: usize, gamma: f64| {
+        DemonSpec::new(
+            format!("off {i}"),
+            Question::new(Cumulant::Sensor(i % SENSORS), gamma).with_policy(TargetPolicy::Fixed(0)),
+            Answer::td(0.9, StepSize::PerActive(0.002)),
+        )
+    };
+    let specs: Vec<DemonSpec> = (0..8).map(|i| spec(i, [0.9, 0.95][i % 2])).collect();
+    let mut b = Horde::builder(coder())
+        .trace_method(TraceMethod::DEFERRED)
+        .threads(1);
+    for s in &specs {
+        b.add(s.clone()).unwrap();
+    }
+    let mut fast = b.build().unwrap();
+    let mut slow = ReferenceHorde::new(coder(), specs).unwrap();
+    let mut rng = Lcg(21);
+    let mut o = vec![0.5; SENSORS];
+    fast.start(&o).unwrap();
+    slow.start(&o).unwrap();
+    let (mut run, mut longest) = (0, 0);
+    for t in 0..3000 {
+        for x in &mut o {
+            *x = (*x + 0.1 * (rng.next() - 0.5)).clamp(0.0, 1.0);
+        }
+        // mu(0) = 0.5: the target's action has ratio 2, the other 0.
+        let action = usize::from(rng.next() >= 0.5);
+        let probability = 0.5;
+        run = if action == 0 { run + 1 } else { 0 };
+        longest = longest.max(run);
+        let taken = ActionTaken {
+            action,
+            probability,
+        };
+        fast.step_after(taken, &o, false).unwrap();
+        slow.step_after(taken, &o, false).unwrap();
+        for (i, (&a, &b)) in fast
+            .predictions()
+            .iter()
+            .zip(slow.predictions())
+            .enumerate()
+        {
+            assert!(
+                close(a, b, 1e-5),
+                "step {t}, demon {i}: batched {a} vs reference {b}"
+            );
+        }
+    }
+    assert!(longest >= 8, "some runs of ratio 2 grow the trace past 16");
+    for (i, d) in slow.demons().iter().enumerate() {
+        let w = fast.weights(horde::DemonId(i)).unwrap();
+        for (j, (&a, &b)) in w.iter().zip(d.weights()).enumerate() {
+            assert!(
+                close(a, b, 1e-5),
+                "demon {i}, weight {j}: batched {a} vs reference {b}"
+            );
+        }
+    }
+}

@@ -158,13 +158,7 @@ pub fn reward_boxplots(path: &Path, load_labels: &[String], series: &[Series]) -
             "Summed reward over the last 10 episodes, per learning-step load",
             &entries,
         )?;
-        let mut chart = ChartBuilder::on(root)
-            .margin_top(top)
-            .margin_right(24)
-            .margin_left(12)
-            .margin_bottom(8)
-            .x_label_area_size(30 + 17 * label_lines as u32 + 12)
-            .y_label_area_size(80)
+        let mut chart = frame(root, top, 24, 30 + 17 * label_lines as u32 + 12, 80)
             .build_cartesian_2d(-0.5..(groups.max(1) as f64 - 0.5), lo..hi)?;
         house_style(&mut chart.configure_mesh())
             .x_labels(0)
@@ -258,14 +252,8 @@ pub fn reaction_vs_load(path: &Path, series: &[(String, Vec<ReactionPoint>)]) ->
             "Reaction time against learning-step load (median, interquartile range)",
             &entries,
         )?;
-        let mut chart = ChartBuilder::on(root)
-            .margin_top(top)
-            .margin_right(28)
-            .margin_left(12)
-            .margin_bottom(8)
-            .x_label_area_size(58)
-            .y_label_area_size(80)
-            .build_cartesian_2d(x_min..x_max, y_lo..y_hi)?;
+        let mut chart =
+            frame(root, top, 28, 58, 80).build_cartesian_2d(x_min..x_max, y_lo..y_hi)?;
         house_style(&mut chart.configure_mesh())
             .x_label_formatter(&tick)
             .y_label_formatter(&tick)
@@ -339,13 +327,7 @@ pub fn failed_stops(path: &Path, conditions: &[(String, usize)]) -> Result<()> {
 
     write_svg(path, (width, 500), |root| {
         let top = header(root, "Failed stops per condition (Experiment 2)", &[])?;
-        let mut chart = ChartBuilder::on(root)
-            .margin_top(top)
-            .margin_right(24)
-            .margin_left(12)
-            .margin_bottom(8)
-            .x_label_area_size(30 + 17 * label_lines as u32 + 12)
-            .y_label_area_size(80)
+        let mut chart = frame(root, top, 24, 30 + 17 * label_lines as u32 + 12, 80)
             .build_cartesian_2d(-0.5..(n.max(1) as f64 - 0.5), 0.0..y_top as f64)?;
         let integers = |v: &f64| {
             if v.fract().abs() < 1e-9 {
@@ -421,13 +403,7 @@ pub fn event_times(path: &Path, conditions: &[(String, Vec<f64>, Vec<f64>)]) -> 
 
     write_svg(path, (900, height), |root| {
         let top = header(root, "Event times per condition (Experiment 2)", &entries)?;
-        let mut chart = ChartBuilder::on(root)
-            .margin_top(top)
-            .margin_right(28)
-            .margin_left(12)
-            .margin_bottom(8)
-            .x_label_area_size(58)
-            .y_label_area_size((label_width + 24).clamp(60, 320) as u32)
+        let mut chart = frame(root, top, 28, 58, (label_width + 24).clamp(60, 320) as u32)
             .build_cartesian_2d(lo..hi, -0.5..(n.max(1) as f64 - 0.5))?;
         house_style(&mut chart.configure_mesh())
             .y_labels(0)
@@ -513,6 +489,25 @@ fn lighten(c: RGBColor, t: f64) -> RGBColor {
 fn darken(c: RGBColor) -> RGBColor {
     let mix = |v: u8| (v as f64 * 0.55).round() as u8;
     RGBColor(mix(c.0), mix(c.1), mix(c.2))
+}
+
+/// A chart's frame: margins (`top` above, `right`, and the fixed left and
+/// bottom ones) and the label areas under and beside the plot.
+fn frame<'a, 'b, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    top: u32,
+    right: u32,
+    x_labels: u32,
+    y_labels: u32,
+) -> ChartBuilder<'a, 'b, DB> {
+    let mut b = ChartBuilder::on(root);
+    b.margin_top(top)
+        .margin_right(right)
+        .margin_left(12)
+        .margin_bottom(8)
+        .x_label_area_size(x_labels)
+        .y_label_area_size(y_labels);
+    b
 }
 
 /// The mesh style every figure shares: fonts, grid lines.

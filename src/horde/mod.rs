@@ -32,7 +32,7 @@ use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::learn::{Answer, Learner, Trace};
 use crate::question::{ActionTaken, Question, TargetPolicy};
-use group::{Group, GroupKey, Member, Signals, StepInput};
+use group::{Block, Group, GroupKey, GroupView, Member, Signals, StepInput};
 use rupee::Rupee;
 use stream::{FeatureStream, check_signal, first_nonfinite};
 
@@ -1088,8 +1088,9 @@ impl Horde {
             terminal,
             taken,
         };
-        // A group plans its step (its shared trace) and then runs its blocks.
-        let step_group = |(g, sig): (&mut Group, &Signals), parallel: bool| {
+        // A group plans its step (its shared trace), then `run` steps its blocks.
+        type RunBlocks<'r> = dyn FnMut(&mut [Block], &GroupView<'_>, &StepInput<'_>) + 'r;
+        let plan_group = |(g, sig): (&mut Group, &Signals), run: &mut RunBlocks<'_>| {
             g.prepare(cols, cols_next, *sig);
             let (view, blocks) = g.split();
             let input = StepInput {
@@ -1097,25 +1098,25 @@ impl Horde {
                 lambda: sig.lambda,
                 ..input
             };
-            if parallel {
-                blocks.par_iter_mut().for_each(|b| b.step(&view, &input));
-            } else {
-                blocks.iter_mut().for_each(|b| b.step(&view, &input));
-            }
+            run(blocks, &view, &input);
+        };
+        let step_group = |gs: (&mut Group, &Signals), parallel: bool| {
+            plan_group(gs, &mut |blocks, view, input| {
+                if parallel {
+                    blocks.par_iter_mut().for_each(|b| b.step(view, input));
+                } else {
+                    blocks.iter_mut().for_each(|b| b.step(view, input));
+                }
+            })
         };
         if let Some(between) = between {
-            for (g, sig) in groups.iter_mut().zip(signals) {
-                g.prepare(cols, cols_next, *sig);
-                let (view, blocks) = g.split();
-                let input = StepInput {
-                    gamma: sig.gamma,
-                    lambda: sig.lambda,
-                    ..input
-                };
-                for b in blocks {
-                    b.step(&view, &input);
-                    between();
-                }
+            for gs in groups.iter_mut().zip(signals) {
+                plan_group(gs, &mut |blocks, view, input| {
+                    for b in blocks {
+                        b.step(view, input);
+                        between();
+                    }
+                });
             }
             for (_, d) in custom.iter_mut() {
                 d.update(&transition);

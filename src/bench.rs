@@ -440,7 +440,7 @@ pub fn peak_resident_bytes() -> u64 {
 /// The bench over 1,000 to 400,000 demons (capped by memory), on all threads and on one.
 pub fn sweep(opts: &BenchOptions) -> Result<Vec<SweepRow>> {
     let per_demon = (crate::features::FeatureMap::len(&workload::tile_coder()) * 4) as u64;
-    let avail = crate::experiment::available_memory().unwrap_or(u64::MAX);
+    let avail = crate::system::available_memory().unwrap_or(u64::MAX);
     // The weights plus a bandwidth buffer of the same size must fit in 80% of memory.
     let most = (avail / 10 * 8 / (2 * per_demon)) as usize;
     let mut counts = vec![1_000, 10_000, 100_000, 400_000];

@@ -38,25 +38,38 @@
 //! }
 //! assert!(horde.prediction(id).is_finite());
 //! ```
+//!
+//! ## Features
+//!
+//! With `default-features = false` the crate is the core: features,
+//! questions, learners, the horde and its checkpoints, the clock, the
+//! environments, control, schedules and the agent. `experiments` adds the
+//! paper's experiments with their reports and figures, `bench` and `soak`;
+//! `cli` (the default) adds the command line over them.
 
 pub mod agent;
-pub mod bench;
 pub mod checkpoint;
-pub mod cli;
 pub mod clock;
 pub mod control;
 pub mod env;
 pub mod error;
-pub mod experiment;
 pub mod features;
 pub mod horde;
 pub mod learn;
 pub mod preset;
 pub mod question;
 pub mod schedule;
-pub mod soak;
 pub mod system;
 pub mod workload;
+
+#[cfg(feature = "experiments")]
+pub mod bench;
+#[cfg(feature = "cli")]
+pub mod cli;
+#[cfg(feature = "experiments")]
+pub mod experiment;
+#[cfg(feature = "experiments")]
+pub mod soak;
 
 pub use error::{Error, Result};
 pub use horde::{DemonId, DemonSpec, Horde, HordeBuilder, ReferenceHorde};

@@ -18,6 +18,7 @@ mod reference;
 mod rupee;
 mod stream;
 
+#[cfg(feature = "experiments")]
 pub(crate) use columns::Columns;
 pub use control::{ControlSpec, GqDemon};
 pub use custom::{Demon, PlainDemon, Transition};

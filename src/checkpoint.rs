@@ -32,31 +32,19 @@ use crate::error::{Error, Result};
 /// The first bytes of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"HORDECK\x01";
 /// The format version this build writes and reads.
-pub const VERSION: u32 = 3;
+pub const VERSION: u32 = 4;
 /// Bytes before the payload: magic, version, payload length, payload checksum.
 pub const HEADER: usize = 8 + 4 + 8 + 8;
 /// Buffer size of the streaming reads and writes.
 const BUFFER: usize = 64 << 10;
 
-/// FNV-1a, 64-bit: a checksum stable across platforms and Rust versions.
-#[derive(Clone, Copy, Debug)]
-struct Fnv(u64);
+/// The payload's checksum: XXH3, 64-bit (`xxhash-rust`), stable across
+/// platforms and Rust versions and far faster than the disk.
+type Checksum = xxhash_rust::xxh3::Xxh3;
 
-impl Fnv {
-    const START: Fnv = Fnv(0xcbf2_9ce4_8422_2325);
-
-    fn update(&mut self, bytes: &[u8]) {
-        self.0 = bytes.iter().fold(self.0, |h, &b| {
-            (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
-        });
-    }
-}
-
-/// The FNV-1a checksum of `bytes`, as a checkpoint's header holds it for its payload.
+/// The checksum of `bytes`, as a checkpoint's header holds it for its payload.
 pub fn checksum(bytes: &[u8]) -> u64 {
-    let mut h = Fnv::START;
-    h.update(bytes);
-    h.0
+    xxhash_rust::xxh3::xxh3_64(bytes)
 }
 
 fn corrupt(path: &Path, why: impl Into<String>) -> Error {
@@ -91,7 +79,7 @@ pub fn temporary(path: &Path) -> PathBuf {
 struct Hashing {
     file: BufWriter<File>,
     len: u64,
-    sum: Fnv,
+    sum: Checksum,
 }
 
 impl Write for Hashing {
@@ -127,7 +115,7 @@ impl Writer {
             out: Some(Hashing {
                 file: BufWriter::with_capacity(BUFFER, file),
                 len: 0,
-                sum: Fnv::START,
+                sum: Checksum::new(),
             }),
             tmp,
         };
@@ -161,7 +149,7 @@ impl Writer {
     /// Completes the header, syncs the file and renames it over the target.
     pub fn finish(mut self) -> Result<()> {
         let out = self.out.take().expect("open until finished");
-        let (len, sum) = (out.len, out.sum.0);
+        let (len, sum) = (out.len, out.sum.digest());
         let tmp = self.tmp.clone();
         let seal = || -> std::io::Result<()> {
             let mut f = out.file.into_inner().map_err(|e| e.into_error())?;
@@ -245,7 +233,7 @@ impl Reader {
         check_header(&path, &header[..got], size)?;
         let len = size - HEADER as u64;
         let want = u64::from_le_bytes(header[20..28].try_into().expect("8 bytes"));
-        let mut sum = Fnv::START;
+        let mut sum = Checksum::new();
         let mut buf = vec![0u8; BUFFER];
         loop {
             let n = file.read(&mut buf).map_err(io_error(&path))?;
@@ -254,7 +242,7 @@ impl Reader {
             }
             sum.update(&buf[..n]);
         }
-        if sum.0 != want {
+        if sum.digest() != want {
             return Err(corrupt(&path, "checksum mismatch: the file is corrupt"));
         }
         let mut r = Reader {

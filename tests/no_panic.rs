@@ -199,11 +199,6 @@ fn mutated_checkpoints_never_panic_even_with_a_valid_checksum() {
     let bytes = std::fs::read(&good).unwrap();
     let mut rng = Lcg(7);
     let path = dir.join("mutated.ckpt");
-    let fnv = |b: &[u8]| {
-        b.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &x| {
-            (h ^ u64::from(x)).wrapping_mul(0x0000_0100_0000_01b3)
-        })
-    };
     for i in 0..400 {
         let mut b = bytes.clone();
         for _ in 0..1 + rng.below(8) {
@@ -217,7 +212,7 @@ fn mutated_checkpoints_never_panic_even_with_a_valid_checksum() {
         // Re-seal length and checksum so that the decoder itself sees the damage.
         let len = (b.len() - 28) as u64;
         b[12..20].copy_from_slice(&len.to_le_bytes());
-        let sum = fnv(&b[28..]);
+        let sum = horde::checkpoint::checksum(&b[28..]);
         b[20..28].copy_from_slice(&sum.to_le_bytes());
         std::fs::write(&path, &b).unwrap();
         let mut target = build();

@@ -27,6 +27,10 @@ pub struct GqDemon {
     pi: Vec<f64>,
     trace_decay: f64,
     value: f64,
+    /// Updates seen.
+    updates: u64,
+    /// The update at which its TD error turned non-finite (it learns nothing since).
+    frozen: Option<u64>,
 }
 
 /// The question and answer of a [`GqDemon`].
@@ -72,6 +76,8 @@ impl GqDemon {
             beta: spec.beta,
             trace_decay: 0.0,
             value: 0.0,
+            updates: 0,
+            frozen: None,
         })
     }
 
@@ -110,13 +116,25 @@ impl Demon for GqDemon {
             self.continuation.eval(o)
         };
         let lambda = self.lambda.eval(o);
+        let q_t = self.q.get(taken.action).copied().unwrap_or(0.0);
         self.refresh(t.x_tp1);
+        let reward = self.cumulant.eval(o);
+        // Containment, as in the batched groups: a non-finite TD error freezes the demon.
+        let delta = reward + gamma * self.value - q_t;
+        if !delta.is_finite() {
+            self.frozen.get_or_insert(self.updates);
+        }
+        self.updates += 1;
+        if self.frozen.is_some() {
+            self.trace_decay = gamma * lambda;
+            return;
+        }
         let s = OffPolicySignals {
             rho,
             trace_decay: self.trace_decay,
             alpha: self.alpha.at(t.x_t.len()),
             beta: self.beta.at(t.x_t.len()),
-            reward: self.cumulant.eval(o),
+            reward,
             gamma,
             lambda_next: lambda,
         };
@@ -138,6 +156,10 @@ impl Demon for GqDemon {
         self.q.len()
     }
 
+    fn nonfinite_since(&self) -> Option<u64> {
+        self.frozen
+    }
+
     fn save_state(&self) -> Option<Vec<u8>> {
         crate::checkpoint::to_bytes(&GqState {
             learner: self.learner.clone(),
@@ -145,6 +167,8 @@ impl Demon for GqDemon {
             pi: self.pi.clone(),
             trace_decay: self.trace_decay,
             value: self.value,
+            updates: self.updates,
+            frozen: self.frozen,
         })
         .ok()
     }
@@ -179,6 +203,8 @@ impl Demon for GqDemon {
         self.pi = s.pi;
         self.trace_decay = s.trace_decay;
         self.value = s.value;
+        self.updates = s.updates;
+        self.frozen = s.frozen;
         Ok(())
     }
 }
@@ -191,6 +217,8 @@ struct GqState {
     pi: Vec<f64>,
     trace_decay: f64,
     value: f64,
+    updates: u64,
+    frozen: Option<u64>,
 }
 
 /// Checks a control demon's action exists (used when the agent reports one).

@@ -57,6 +57,12 @@ pub trait Demon: Send {
         0
     }
 
+    /// The update (counted from 0) at which the demon froze because its TD
+    /// error turned NaN or infinite, if it did; [`Horde::nonfinite`](super::Horde::nonfinite) lists it.
+    fn nonfinite_since(&self) -> Option<u64> {
+        None
+    }
+
     /// Everything the demon has learned (weights, traces, step-size state),
     /// as bytes for a checkpoint; [`checkpoint::to_bytes`](crate::checkpoint::to_bytes)
     /// encodes any serde value.
@@ -100,6 +106,10 @@ pub struct PlainDemon {
     /// alpha_t at the current state.
     alpha: f64,
     prediction: f64,
+    /// Updates seen.
+    updates: u64,
+    /// The update at which the TD error or the prediction turned non-finite.
+    frozen: Option<u64>,
 }
 
 impl PlainDemon {
@@ -139,6 +149,8 @@ impl PlainDemon {
             trace_decay: 0.0,
             alpha: 0.0,
             prediction: 0.0,
+            updates: 0,
+            frozen: None,
         })
     }
 
@@ -204,6 +216,20 @@ impl Demon for PlainDemon {
             .ratio(t.observation_t, t.taken, None)
             .unwrap_or(f64::NAN);
         let lambda = self.spec.answer.lambda.eval(o);
+        // Containment, as in the batched groups: a demon whose TD error is not
+        // finite learns nothing from then on, so its weights keep their values.
+        let delta = s.reward + gamma * self.predict(x_tp1) - self.predict(x_t);
+        if !delta.is_finite() {
+            self.frozen.get_or_insert(self.updates);
+        }
+        let step = self.updates;
+        self.updates += 1;
+        self.trace_decay = gamma * lambda;
+        if self.frozen.is_some() {
+            self.alpha = self.spec.answer.step_size.at(x_tp1.len());
+            self.prediction = self.predict(x_tp1);
+            return;
+        }
         match &mut self.learner {
             PlainLearner::Td(l) => l.update_off_policy(x_t, x_tp1, s, rho),
             PlainLearner::TrueOnline(l) => l.update(x_t, x_tp1, s),
@@ -222,13 +248,20 @@ impl Demon for PlainDemon {
             ),
             PlainLearner::Autostep(l) => l.update(x_t, x_tp1, s.trace_decay, s.reward, gamma),
         };
-        self.trace_decay = gamma * lambda;
         self.alpha = self.spec.answer.step_size.at(x_tp1.len());
         self.prediction = self.predict(x_tp1);
+        if !self.prediction.is_finite() {
+            // An f64 weight overflowed although delta was finite: flagged, never silent.
+            self.frozen.get_or_insert(step);
+        }
     }
 
     fn prediction(&self) -> f64 {
         self.prediction
+    }
+
+    fn nonfinite_since(&self) -> Option<u64> {
+        self.frozen
     }
 
     fn save_state(&self) -> Option<Vec<u8>> {
@@ -237,6 +270,8 @@ impl Demon for PlainDemon {
             trace_decay: self.trace_decay,
             alpha: self.alpha,
             prediction: self.prediction,
+            updates: self.updates,
+            frozen: self.frozen,
         })
         .ok()
     }
@@ -252,6 +287,8 @@ impl Demon for PlainDemon {
         self.trace_decay = s.trace_decay;
         self.alpha = s.alpha;
         self.prediction = s.prediction;
+        self.updates = s.updates;
+        self.frozen = s.frozen;
         Ok(())
     }
 }
@@ -263,6 +300,8 @@ struct PlainState {
     trace_decay: f64,
     alpha: f64,
     prediction: f64,
+    updates: u64,
+    frozen: Option<u64>,
 }
 
 impl PlainLearner {

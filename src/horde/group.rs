@@ -84,6 +84,11 @@ impl TraceMethod {
 /// columns idle since the older half are folded into U.
 pub(crate) const EPOCHS: u64 = 32;
 
+/// The most closed epochs a deferred trace holds besides the open one
+/// (`cur - oldest`): one slot of the ring each. A step closes at most two
+/// (a rho = 0 cut and a fold), so it begins with at most `MAX_CLOSED - 2`.
+const MAX_CLOSED: u64 = EPOCHS - 1;
+
 /// What makes demons share a trace.
 #[derive(Clone, Debug)]
 pub(crate) struct GroupKey {
@@ -267,7 +272,7 @@ impl EpochTrace {
     /// Keeps room in the ring for two closes this step: when it is nearly full,
     /// brings every column of the older half into the open epoch.
     fn make_room(&mut self, out: &mut Folds) {
-        if self.cur - self.oldest <= EPOCHS - 3 {
+        if self.cur - self.oldest + 2 <= MAX_CLOSED {
             return;
         }
         let keep = self.cur - EPOCHS / 2;
@@ -363,6 +368,8 @@ pub(crate) struct Block {
     acc: Vec<f64>,
     a32: Vec<f32>,
     b32: Vec<f32>,
+    /// Lanes a kernel could not store a finite weight for this step (see `kernels`).
+    bad: Vec<u32>,
 }
 
 /// Per-demon buffers of a GTD(lambda) step.
@@ -588,9 +595,10 @@ impl Group {
         }
     }
 
-    /// Begins an episode at x_0: folds any deferred weight, resets the trace to
-    /// e_0 = x_0 (alpha_0 x_0 for dutch traces) and computes the predictions.
-    pub fn start(&mut self, x: &[u32]) {
+    /// Begins an episode at x_0 (at horde step `step`): folds any deferred
+    /// weight, resets the trace to e_0 = x_0 (alpha_0 x_0 for dutch traces)
+    /// and computes the predictions.
+    pub fn start(&mut self, x: &[u32], step: u64) {
         self.alpha_t = self.key.trace_step.map_or(0.0, |s| s.at(x.len()));
         let add = if self.trace_rule() == TraceRule::Dutch {
             self.alpha_t
@@ -629,7 +637,7 @@ impl Group {
             self.trace.scale = 1.0;
         }
         for block in &mut self.blocks {
-            block.start(x);
+            block.start(x, step);
         }
     }
 
@@ -754,7 +762,7 @@ impl Group {
         }
         let closed = if self.deferred() {
             let live = state.cur.checked_sub(state.oldest);
-            let ok = live.is_some_and(|l| l < EPOCHS - 1)
+            let ok = live.is_some_and(|l| l <= MAX_CLOSED)
                 && state.pi.len() as u64 == live.unwrap_or(0) + 1
                 && state.epoch.len() == state.idx.len()
                 && state
@@ -1042,6 +1050,7 @@ impl Block {
             acc: vec![0.0; len],
             a32: vec![0.0; len],
             b32: vec![0.0; len],
+            bad: vec![0; len],
         };
         for m in members {
             block.ids.push(m.id);
@@ -1154,14 +1163,8 @@ impl Block {
     }
 
     /// delta_t of demon `i` given its v(x_{t+1}), recorded with its UDE
-    /// averages and the first step it was non-finite:
-    /// delta = c + (1 - gamma) z + gamma v' - v.
-    ///
-    /// Containment: from the step its TD error is first NaN or infinite, a
-    /// demon is frozen. Its weights keep their last finite values and take no
-    /// further update (the callers zero its step), so a bad cumulant or a
-    /// diverging demon never writes a non-finite weight, and no other demon's
-    /// numbers change (every kernel is per demon). `Horde::reset` thaws it.
+    /// averages: delta = c + (1 - gamma) z + gamma v' - v. A non-finite delta
+    /// freezes the demon (see [`contain`](Self::contain)).
     fn td_error(&mut self, i: usize, v_next: f64, input: &StepInput<'_>) -> f64 {
         let (gamma, o) = (input.gamma, input.observation);
         let z = if gamma < 1.0 {
@@ -1170,10 +1173,10 @@ impl Block {
             0.0
         };
         let delta = self.cumulant[i].eval(o) + z + gamma * v_next - self.v[i];
-        if !delta.is_finite() && self.nonfinite[i].is_none() {
-            self.nonfinite[i] = Some(input.step);
-        }
         self.delta[i] = delta;
+        if !delta.is_finite() {
+            self.freeze(i, input.step);
+        }
         if self.nonfinite[i].is_none() {
             let r = input.ude_rate;
             self.delta_mean[i] += r * (delta - self.delta_mean[i]);
@@ -1182,11 +1185,52 @@ impl Block {
         delta
     }
 
+    /// Containment, the one rule every learner and trace method follows: a
+    /// demon's update is void once its TD error or any coefficient of its
+    /// update (in f64 or as the f32 the kernels use) is NaN or infinite, or
+    /// a weight a kernel would store is NaN or beyond
+    /// [`kernels::WEIGHT_LIMIT`] (f32::MAX / 16). From that step the demon is frozen: its
+    /// weights keep their last finite values and take no further update, and
+    /// no other demon's numbers change (every kernel is per demon).
+    /// `Horde::reset` thaws it.
+    ///
+    /// Returns `update` if demon `i` learns this step, None if it is frozen.
+    fn contain<const N: usize>(
+        &mut self,
+        i: usize,
+        step: u64,
+        update: [f64; N],
+    ) -> Option<[f64; N]> {
+        let finite = update
+            .iter()
+            .all(|&c| c.is_finite() && (c as f32).is_finite());
+        if !finite {
+            self.freeze(i, step);
+        }
+        self.nonfinite[i].is_none().then_some(update)
+    }
+
+    /// Freezes demon `i` from `step` on (if it is not frozen already).
+    fn freeze(&mut self, i: usize, step: u64) {
+        self.nonfinite[i].get_or_insert(step);
+    }
+
+    /// Freezes every demon a kernel could not store a finite weight for.
+    fn freeze_bad(&mut self, step: u64) {
+        for i in 0..self.len {
+            if self.bad[i] != 0 {
+                self.bad[i] = 0;
+                self.freeze(i, step);
+            }
+        }
+    }
+
     fn sum_columns(&mut self, x: &[u32]) {
         kernels::sum_columns(&self.w, self.len, x, &mut self.acc, &mut self.a32);
     }
 
-    fn start(&mut self, x: &[u32]) {
+    fn start(&mut self, x: &[u32], step: u64) {
+        self.freeze_bad(step);
         if !self.h.is_empty() {
             kernels::sum_columns(&self.h, self.len, x, &mut self.acc, &mut self.a32);
             self.g.copy_from_slice(&self.acc);
@@ -1198,14 +1242,22 @@ impl Block {
 
     /// U_j += a_j S over `cols`, in f64, then S = 0.
     fn fold(&mut self, cols: &[u32], a: &[f64]) {
-        kernels::fold(&mut self.w, self.len, cols, a, &self.s);
+        kernels::fold(&mut self.w, self.len, cols, a, &self.s, &mut self.bad);
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
 
     /// U_j += c_j R'_k over columns of closed epochs (deferred groups).
     fn catch_up(&mut self, f: &Folds) {
         if !f.cols.is_empty() {
-            kernels::fold_rows(&mut self.w, self.len, &f.cols, &f.coef, &f.slots, &self.r);
+            kernels::fold_rows(
+                &mut self.w,
+                self.len,
+                &f.cols,
+                &f.coef,
+                &f.slots,
+                &self.r,
+                &mut self.bad,
+            );
         }
     }
 
@@ -1235,23 +1287,32 @@ impl Block {
             self.catch_up(&plan.evict);
             self.close_epoch(&plan.cut);
             self.catch_up(&plan.lazy);
+            self.freeze_bad(input.step);
         }
         self.sum_columns(input.x_next);
         let dutch = view.learner == Learner::TrueOnline;
         for i in 0..self.len {
             let v_next = self.acc[i] + plan.x_hat * self.s[i];
             let delta = self.td_error(i, v_next, input);
-            let (a, b) = if self.nonfinite[i].is_some() {
-                (0.0, 0.0) // frozen: see `td_error`
-            } else if dutch {
+            let (a, b) = if dutch {
                 let dv = self.v[i] - self.v_old[i];
                 (delta + dv, -plan.alpha_t * dv)
             } else {
                 (self.alpha_at(i, input.active_now) * delta, 0.0)
             };
-            if view.deferred {
-                self.s[i] += plan.p * a;
-            }
+            // S_i += P a moves W by a e_t (deferred); void, S_i stays as it is.
+            let s_next = if view.deferred {
+                self.s[i] + plan.p * a
+            } else {
+                0.0
+            };
+            let (a, b) = match self.contain(i, input.step, [a, b, s_next]) {
+                Some([a, b, s_next]) => {
+                    self.s[i] = s_next;
+                    (a, b)
+                }
+                None => (0.0, 0.0),
+            };
             self.v[i] = v_next + a * plan.ex + b * plan.overlap;
             self.v_old[i] = v_next;
             self.a32[i] = a as f32;
@@ -1264,7 +1325,14 @@ impl Block {
             }
         }
         if plan.b.is_empty() {
-            kernels::axpy(&mut self.w, self.len, &plan.cols, &plan.a, &self.a32);
+            kernels::axpy(
+                &mut self.w,
+                self.len,
+                &plan.cols,
+                &plan.a,
+                &self.a32,
+                &mut self.bad,
+            );
         } else {
             kernels::axpy2(
                 &mut self.w,
@@ -1272,6 +1340,7 @@ impl Block {
                 &plan.cols,
                 (&plan.a, &self.a32),
                 (&plan.b, &self.b32),
+                &mut self.bad,
             );
         }
         if plan.fold {
@@ -1281,9 +1350,11 @@ impl Block {
                 &plan.fold_cols,
                 &plan.fold_a,
                 &self.s,
+                &mut self.bad,
             );
             self.close_epoch(&plan.close);
         }
+        self.freeze_bad(input.step);
         if view.deferred {
             for i in 0..self.len {
                 if self.nonfinite[i] == Some(input.step) {
@@ -1309,7 +1380,11 @@ impl Block {
                 self.ring(k)[i] + tr.pi(k) * self.s[i]
             };
             let u = &mut self.w[j * len + i];
-            *u = (f64::from(*u) + c * share) as f32;
+            let moved = (f64::from(*u) + c * share) as f32;
+            // The kernels' rule: a weight beyond the limit keeps its last value.
+            if moved.abs() <= kernels::WEIGHT_LIMIT {
+                *u = moved;
+            }
         }
         self.s[i] = 0.0;
         for r in self.r.chunks_exact_mut(len) {
@@ -1332,22 +1407,16 @@ impl Block {
         for i in 0..len {
             let v_next = self.acc[i];
             let delta = self.td_error(i, v_next, input);
-            let frozen = self.nonfinite[i].is_some();
-            let alpha = if frozen {
-                0.0
-            } else {
-                self.alpha_at(i, input.active_now)
-            };
-            let beta = if frozen {
-                0.0
-            } else {
-                self.beta[i].at(input.active_now)
-            };
+            let alpha = self.alpha_at(i, input.active_now);
+            let beta = self.beta[i].at(input.active_now);
+            let update = [
+                alpha * delta,
+                -alpha * correction * self.gtd.eh[i],
+                beta * delta,
+                -beta * self.g[i],
+            ];
+            let [a, b, c, d] = self.contain(i, input.step, update).unwrap_or([0.0; 4]);
             let sc = &mut self.gtd;
-            let a = alpha * delta;
-            let b = -alpha * correction * sc.eh[i];
-            let c = beta * delta;
-            let d = -beta * self.g[i];
             self.v[i] = v_next + a * plan.ex + b * input.x_next.len() as f64;
             self.g[i] = sc.h_next[i] + c * plan.ex + d * plan.overlap;
             self.a32[i] = a as f32;
@@ -1355,10 +1424,11 @@ impl Block {
             sc.h_trace[i] = c as f32;
             sc.h_now[i] = d as f32;
         }
-        let sc = &self.gtd;
-        kernels::axpy(&mut self.w, len, &plan.cols, &plan.a, &self.a32);
-        kernels::add(&mut self.w, len, input.x_next, &sc.w_next);
-        kernels::axpy(&mut self.h, len, &plan.cols, &plan.a, &sc.h_trace);
-        kernels::add(&mut self.h, len, input.x, &sc.h_now);
+        let (sc, bad) = (&self.gtd, &mut self.bad);
+        kernels::axpy(&mut self.w, len, &plan.cols, &plan.a, &self.a32, bad);
+        kernels::add(&mut self.w, len, input.x_next, &sc.w_next, bad);
+        kernels::axpy(&mut self.h, len, &plan.cols, &plan.a, &sc.h_trace, bad);
+        kernels::add(&mut self.h, len, input.x, &sc.h_now, bad);
+        self.freeze_bad(input.step);
     }
 }

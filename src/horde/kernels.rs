@@ -7,12 +7,30 @@
 //! demons. The arithmetic (and so every result) is identical on every path
 //! except for FMA contraction, which the AVX2 path does not enable for the
 //! f32 axpys: `mul_add` is never called, so both paths round alike.
+//!
+//! Every kernel that writes weights checks the f32 value it is about to store:
+//! a value that is NaN or beyond [`WEIGHT_LIMIT`] (an overflow, or an update
+//! that was already NaN or infinite) is not stored, the weight keeps its last
+//! value, and the demon's lane is marked in `bad` so that the block freezes it.
 
 /// Adds columns in f32 partial sums of this many, then into f64.
 const CHUNK: usize = 16;
 
 /// Columns ahead of the one being read whose cache lines are requested early.
 const AHEAD: usize = 2;
+
+/// The largest weight magnitude stored: f32::MAX / [`CHUNK`], so that the
+/// f32 partial sums of the predictions (`CHUNK` columns each) stay finite.
+pub(crate) const WEIGHT_LIMIT: f32 = f32::MAX / CHUNK as f32;
+
+/// Stores `new` over `*c` if it is within [`WEIGHT_LIMIT`]; otherwise (NaN,
+/// infinite or too large) keeps `*c` and marks the lane.
+#[inline(always)]
+fn store(c: &mut f32, new: f32, bad: &mut u32) {
+    let ok = new.abs() <= WEIGHT_LIMIT;
+    *c = if ok { new } else { *c };
+    *bad |= u32::from(!ok);
+}
 
 /// Asks for column `j`'s cache lines ahead of use: the columns of a step are
 /// scattered, so the hardware prefetcher cannot guess the next one.
@@ -85,21 +103,21 @@ fn sum_weighted_impl(
 }
 
 #[inline(always)]
-fn add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32]) {
+fn add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32], bad: &mut [u32]) {
     for &j in cols {
         let col = &mut w[j as usize * len..][..len];
-        for (c, &v) in col.iter_mut().zip(va) {
-            *c += v;
+        for ((c, &v), b) in col.iter_mut().zip(va).zip(bad.iter_mut()) {
+            store(c, *c + v, b);
         }
     }
 }
 
 #[inline(always)]
-fn axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32]) {
+fn axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32], bad: &mut [u32]) {
     for (&j, &aj) in cols.iter().zip(a) {
         let col = &mut w[j as usize * len..][..len];
-        for (c, &v) in col.iter_mut().zip(va) {
-            *c += aj * v;
+        for ((c, &v), b) in col.iter_mut().zip(va).zip(bad.iter_mut()) {
+            store(c, *c + aj * v, b);
         }
     }
 }
@@ -111,38 +129,47 @@ fn axpy2_impl(
     cols: &[u32],
     (a, va): (&[f32], &[f32]),
     (b, vb): (&[f32], &[f32]),
+    bad: &mut [u32],
 ) {
     for ((&j, &aj), &bj) in cols.iter().zip(a).zip(b) {
         let col = &mut w[j as usize * len..][..len];
-        for ((c, &x), &y) in col.iter_mut().zip(va).zip(vb) {
-            *c += aj * x + bj * y;
+        for (((c, &x), &y), flag) in col.iter_mut().zip(va).zip(vb).zip(bad.iter_mut()) {
+            store(c, *c + aj * x + bj * y, flag);
         }
     }
 }
 
 #[inline(always)]
-fn fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64]) {
+fn fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64], bad: &mut [u32]) {
     for (k, (&j, &aj)) in cols.iter().zip(a).enumerate() {
         if let Some(&next) = cols.get(k + AHEAD) {
             prefetch_column(w, len, next);
         }
         let col = &mut w[j as usize * len..][..len];
-        for (c, &v) in col.iter_mut().zip(s) {
-            *c = (f64::from(*c) + aj * v) as f32;
+        for ((c, &v), b) in col.iter_mut().zip(s).zip(bad.iter_mut()) {
+            store(c, (f64::from(*c) + aj * v) as f32, b);
         }
     }
 }
 
 #[inline(always)]
-fn fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64]) {
+fn fold_rows_impl(
+    w: &mut [f32],
+    len: usize,
+    cols: &[u32],
+    a: &[f64],
+    rows: &[u32],
+    r: &[f64],
+    bad: &mut [u32],
+) {
     for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
         if let Some(&next) = cols.get(k + AHEAD) {
             prefetch_column(w, len, next);
         }
         let col = &mut w[j as usize * len..][..len];
         let r = &r[row as usize * len..][..len];
-        for (c, &v) in col.iter_mut().zip(r) {
-            *c = (f64::from(*c) + aj * v) as f32;
+        for ((c, &v), b) in col.iter_mut().zip(r).zip(bad.iter_mut()) {
+            store(c, (f64::from(*c) + aj * v) as f32, b);
         }
     }
 }
@@ -178,21 +205,21 @@ dispatch!(
 );
 dispatch!(
     /// Column j += va for every j in cols.
-    add => add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32])
+    add => add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32], bad: &mut [u32])
 );
 dispatch!(
     /// Column cols[k] += a[k] * va.
-    axpy => axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32])
+    axpy => axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32], bad: &mut [u32])
 );
 dispatch!(
     /// Column cols[k] += a[k] * va + b[k] * vb.
-    axpy2 => axpy2_impl(w: &mut [f32], len: usize, cols: &[u32], a: (&[f32], &[f32]), b: (&[f32], &[f32]))
+    axpy2 => axpy2_impl(w: &mut [f32], len: usize, cols: &[u32], a: (&[f32], &[f32]), b: (&[f32], &[f32]), bad: &mut [u32])
 );
 dispatch!(
     /// Column cols[k] += a[k] * s, computed in f64 and rounded once.
-    fold => fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64])
+    fold => fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64], bad: &mut [u32])
 );
 dispatch!(
     /// Column cols[k] += a[k] * row rows[k] of `r` (rows of `len`), in f64, rounded once.
-    fold_rows => fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64])
+    fold_rows => fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], bad: &mut [u32])
 );

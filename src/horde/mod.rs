@@ -437,8 +437,8 @@ struct Fingerprint {
     sensors: usize,
     demons: usize,
     /// Per group: learner, demons, constant gamma and lambda.
-    groups: Vec<(String, usize, Option<f64>, Option<f64>)>,
-    /// FNV-1a of the weights' column order (0: index order).
+    groups: Vec<(Learner, usize, Option<f64>, Option<f64>)>,
+    /// The checksum of the weights' column order (0: index order).
     columns: u64,
     /// Per user-written or control demon: its id, name and actions.
     custom: Vec<(usize, String, usize)>,
@@ -618,12 +618,16 @@ impl Horde {
             .map(Rupee::value)
     }
 
-    /// Zeroes a batched demon's weights and diagnostics and lets a frozen demon learn again.
+    /// Zeroes a batched demon's weights and diagnostics, and the RUPEE
+    /// monitor watching it, and lets a frozen demon learn again.
     pub fn reset(&mut self, id: DemonId) -> Result<()> {
         match self.slots.get(id.0) {
             Some(&Slot::Batched { group, block, slot }) => {
                 self.groups[group].reset(block, slot);
                 self.predictions[id.0] = 0.0;
+                for r in self.rupee.iter_mut().filter(|r| r.demon == id.0) {
+                    r.reset();
+                }
                 Ok(())
             }
             _ => Err(Error::invalid(
@@ -633,7 +637,9 @@ impl Horde {
         }
     }
 
-    /// Every batched demon whose TD error became non-finite, with the step it happened.
+    /// Every demon frozen because its TD error or a weight it would store
+    /// became non-finite, with the step it happened (for a user-written demon,
+    /// what its [`Demon::nonfinite_since`] says).
     pub fn nonfinite(&self) -> Vec<(DemonId, u64)> {
         let mut out: Vec<(DemonId, u64)> = self
             .groups
@@ -641,6 +647,11 @@ impl Horde {
             .flat_map(|g| &g.blocks)
             .flat_map(|b| b.ids.iter().zip(&b.nonfinite))
             .filter_map(|(&id, f)| f.map(|t| (DemonId(id), t)))
+            .chain(
+                self.custom
+                    .iter()
+                    .filter_map(|(id, d)| d.nonfinite_since().map(|t| (DemonId(*id), t))),
+            )
             .collect();
         out.sort();
         out
@@ -679,12 +690,10 @@ impl Horde {
             groups: self
                 .groups()
                 .into_iter()
-                .map(|g| (format!("{:?}", g.learner), g.demons, g.gamma, g.lambda))
+                .map(|g| (g.learner, g.demons, g.gamma, g.lambda))
                 .collect(),
             columns: self.stream.order.as_ref().map_or(0, |order| {
-                order.iter().fold(0xcbf2_9ce4_8422_2325, |h, &c| {
-                    (h ^ u64::from(c)).wrapping_mul(0x0000_0100_0000_01b3)
-                })
+                crate::checkpoint::checksum(bytemuck::cast_slice(order))
             }),
             custom: self
                 .custom
@@ -949,7 +958,7 @@ impl Horde {
         self.stream.advance(observation);
         let x = &self.stream.x;
         for g in &mut self.groups {
-            g.start(&self.stream.cols);
+            g.start(&self.stream.cols, self.steps);
         }
         for (_, d) in &mut self.custom {
             d.start(x, observation);
@@ -1157,6 +1166,9 @@ impl Horde {
                 continue;
             };
             let b = &self.groups[group].blocks[block];
+            if b.nonfinite[slot].is_some() {
+                continue; // a frozen demon learns nothing, and its monitor with it
+            }
             let sig = self.signals[r.group];
             let alpha = b.alpha_at(slot, self.stream.x.len());
             r.update(

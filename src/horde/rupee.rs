@@ -90,6 +90,11 @@ impl Rupee {
             && saved.e_bar.len() == n
     }
 
+    /// Forgets everything: the monitor of a demon that starts afresh.
+    pub fn reset(&mut self) {
+        *self = Rupee::new(self.demon, self.group, self.features(), self.params);
+    }
+
     /// Forgets the trace at an episode's start.
     pub fn start(&mut self) {
         self.e.iter_mut().for_each(|e| *e = 0.0);

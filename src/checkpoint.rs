@@ -1,5 +1,7 @@
 //! Checkpoint files: a header (magic number, format version, the payload's
-//! length and checksum), then the payload, a sequence of bincode values.
+//! length and checksum), then the payload, a sequence of bincode values and
+//! raw float arrays (a u64 count, then the f32s little-endian: the weights,
+//! written from where they lie and read straight back into place).
 //!
 //! Writes are atomic: a temporary file beside the target is written through a
 //! hashing writer, the header's length and checksum are filled in at the end,
@@ -141,6 +143,26 @@ impl Writer {
         Ok(())
     }
 
+    /// Writes `floats` raw onto the end of the payload: their count, then
+    /// their little-endian bytes, with no copy on a little-endian machine.
+    pub fn put_floats(&mut self, floats: &[f32]) -> Result<()> {
+        let out = self.out.as_mut().expect("open until finished");
+        let count = floats.len() as u64;
+        let written = out.write_all(&count.to_le_bytes()).and_then(|()| {
+            #[cfg(target_endian = "little")]
+            {
+                out.write_all(bytemuck::cast_slice(floats))
+            }
+            #[cfg(not(target_endian = "little"))]
+            {
+                floats
+                    .iter()
+                    .try_for_each(|x| out.write_all(&x.to_le_bytes()))
+            }
+        });
+        written.map_err(io_error(&self.tmp))
+    }
+
     /// Bytes of payload written so far.
     pub fn payload_len(&self) -> u64 {
         self.out.as_ref().map_or(0, |o| o.len)
@@ -276,6 +298,48 @@ impl Reader {
             .map_err(|e| corrupt(&self.path, format!("could not decode: {e}")))
     }
 
+    /// Reads the count of a raw float array ([`Writer::put_floats`]) and
+    /// checks it is `expected`.
+    fn float_count(&mut self, expected: usize) -> Result<u64> {
+        let mut bytes = [0u8; 8];
+        self.read_exact(&mut bytes)?;
+        let count = u64::from_le_bytes(bytes);
+        if count != expected as u64 || count.saturating_mul(4) > self.payload.left {
+            return Err(corrupt(
+                &self.path,
+                format!("a float array of {count} where this horde has {expected}"),
+            ));
+        }
+        Ok(count)
+    }
+
+    /// Skips a raw float array of `expected` floats (checking its count).
+    pub fn skip_floats(&mut self, expected: usize) -> Result<()> {
+        let bytes = self.float_count(expected)? * 4;
+        self.payload
+            .file
+            .seek_relative(bytes as i64)
+            .map_err(io_error(&self.path))?;
+        self.payload.left -= bytes;
+        Ok(())
+    }
+
+    /// Reads a raw float array straight into `out`, which it must fill.
+    pub fn read_floats(&mut self, out: &mut [f32]) -> Result<()> {
+        self.float_count(out.len())?;
+        self.read_exact(bytemuck::cast_slice_mut(out))?;
+        #[cfg(not(target_endian = "little"))]
+        for x in out.iter_mut() {
+            *x = f32::from_bits(u32::from_le(x.to_bits()));
+        }
+        Ok(())
+    }
+
+    fn read_exact(&mut self, out: &mut [u8]) -> Result<()> {
+        bincode::de::read::Reader::read(&mut self.payload, out)
+            .map_err(|e| corrupt(&self.path, format!("could not read: {e}")))
+    }
+
     /// Checks the whole payload has been decoded.
     pub fn finish(&self) -> Result<()> {
         if self.payload.left == 0 {
@@ -390,44 +454,4 @@ pub fn from_bytes<T: DeserializeOwned>(bytes: &[u8]) -> Result<T> {
         ));
     }
     Ok(value)
-}
-
-/// Serde helpers for large f32 arrays: stored as one little-endian byte
-/// string, written without a copy and read into one array of its exact size.
-pub(crate) mod f32s {
-    use serde::de::{Error, Visitor};
-    use serde::{Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(v: &[f32], s: S) -> Result<S::Ok, S::Error> {
-        #[cfg(target_endian = "little")]
-        {
-            s.serialize_bytes(bytemuck::cast_slice(v))
-        }
-        #[cfg(not(target_endian = "little"))]
-        {
-            let bytes: Vec<u8> = v.iter().flat_map(|x| x.to_le_bytes()).collect();
-            s.serialize_bytes(&bytes)
-        }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Vec<f32>, D::Error> {
-        struct Floats;
-        impl Visitor<'_> for Floats {
-            type Value = Vec<f32>;
-            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-                f.write_str("a byte string of little-endian f32")
-            }
-            fn visit_bytes<E: Error>(self, b: &[u8]) -> Result<Vec<f32>, E> {
-                if !b.len().is_multiple_of(4) {
-                    return Err(E::custom(
-                        "a float array whose length is not a multiple of 4",
-                    ));
-                }
-                Ok(b.chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect())
-            }
-        }
-        d.deserialize_bytes(Floats)
-    }
 }

@@ -70,6 +70,10 @@ pub struct SoakArgs {
     /// Threads of the horde's step (default: all cores).
     #[arg(long, allow_negative_numbers = true)]
     pub threads: Option<usize>,
+    /// Soak a mix of every kind of demon (off-policy TD and GTD, control,
+    /// Autostep, RUPEE monitors, episode ends) instead of the nexting horde.
+    #[arg(long)]
+    pub mix: bool,
     /// One JSON line instead of text.
     #[arg(long)]
     pub json: bool,

@@ -221,6 +221,7 @@ fn run(command: Command) -> horde::Result<()> {
         Command::Soak(a) => {
             let mut opts = horde::soak::SoakOptions::new(a.steps, a.every);
             opts.demons = a.demons;
+            opts.mix = a.mix;
             opts.threads = a.threads.unwrap_or(opts.threads);
             if let Some(p) = &a.checkpoint {
                 opts.checkpoint = p.clone();

@@ -35,6 +35,20 @@ fn checkpoint_round_trips_during_a_run_reload_bit_identically() {
 }
 
 #[test]
+fn a_mix_of_every_kind_of_demon_reloads_bit_identically_with_episode_ends() {
+    let mut opts = options(3_000, 500, "mix");
+    opts.demons = 300;
+    opts.threads = 2;
+    opts.mix = true;
+    let r = soak(&opts).unwrap();
+    assert_eq!(r.horde, "mix");
+    assert_eq!(r.round_trips, 7);
+    assert!(r.round_trips_identical);
+    assert_eq!(r.nonfinite, 0);
+    assert!(r.episodes > 10, "{} episode ends", r.episodes);
+}
+
+#[test]
 fn a_soak_refuses_zero_steps_demons_threads_or_interval_by_name() {
     for (flag, set) in [
         (

@@ -413,18 +413,15 @@ pub(crate) struct StepInput<'a> {
     pub gamma: f64,
 }
 
-/// What a block has learned: everything a checkpoint keeps of it.
+/// What a block has learned besides its weights W (or U) and H, which a
+/// checkpoint holds as raw float arrays after the group's state.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct BlockState {
-    #[serde(with = "crate::checkpoint::f32s")]
-    w: Vec<f32>,
     v: Vec<f64>,
     v_old: Vec<f64>,
     s: Vec<f64>,
     /// R'_k of the closed live epochs, oldest first (deferred only).
     r: Vec<f64>,
-    #[serde(with = "crate::checkpoint::f32s")]
-    h: Vec<f32>,
     g: Vec<f64>,
     delta_mean: Vec<f64>,
     delta_sq: Vec<f64>,
@@ -448,8 +445,7 @@ pub(crate) struct GroupState {
     blocks: Vec<BlockState>,
 }
 
-/// [`GroupState`] borrowed from a group: it encodes to the same bytes
-/// without copying the weights, so saving holds no second copy of them.
+/// [`GroupState`] borrowed from a group: it encodes to the same bytes.
 #[derive(serde::Serialize)]
 pub(crate) struct GroupStateView<'a> {
     idx: std::borrow::Cow<'a, [u32]>,
@@ -466,23 +462,15 @@ pub(crate) struct GroupStateView<'a> {
 /// [`BlockState`] borrowed from a block (field for field).
 #[derive(serde::Serialize)]
 struct BlockStateView<'a> {
-    #[serde(serialize_with = "f32_slice")]
-    w: &'a [f32],
     v: &'a [f64],
     v_old: &'a [f64],
     s: &'a [f64],
     r: Vec<f64>,
-    #[serde(serialize_with = "f32_slice")]
-    h: &'a [f32],
     g: &'a [f64],
     delta_mean: &'a [f64],
     delta_sq: &'a [f64],
     nonfinite: &'a [Option<u64>],
     delta: &'a [f64],
-}
-
-fn f32_slice<S: serde::Serializer>(v: &&[f32], s: S) -> std::result::Result<S::Ok, S::Error> {
-    crate::checkpoint::f32s::serialize(v, s)
 }
 
 /// A group of demons with one shared trace.
@@ -782,7 +770,34 @@ impl Group {
         self.blocks
             .iter()
             .zip(&state.blocks)
-            .find_map(|(b, s)| b.mismatch(s, self.features, closed))
+            .find_map(|(b, s)| b.mismatch(s, closed))
+    }
+
+    /// Writes every block's W (or U) and H, raw, after the group's state.
+    pub fn write_weights(&self, w: &mut crate::checkpoint::Writer) -> Result<()> {
+        for b in &self.blocks {
+            w.put_floats(&b.w)?;
+            w.put_floats(&b.h)?;
+        }
+        Ok(())
+    }
+
+    /// Skips what [`write_weights`](Self::write_weights) wrote, checking every array's length.
+    pub fn skip_weights(&self, r: &mut crate::checkpoint::Reader) -> Result<()> {
+        for b in &self.blocks {
+            r.skip_floats(b.w.len())?;
+            r.skip_floats(b.h.len())?;
+        }
+        Ok(())
+    }
+
+    /// Reads what [`write_weights`](Self::write_weights) wrote straight into the blocks.
+    pub fn read_weights(&mut self, r: &mut crate::checkpoint::Reader) -> Result<()> {
+        for b in &mut self.blocks {
+            r.read_floats(&mut b.w)?;
+            r.read_floats(&mut b.h)?;
+        }
+        Ok(())
     }
 
     /// Takes `state` over; [`mismatch`](Self::mismatch) must have passed.
@@ -1099,12 +1114,10 @@ impl Block {
 
     fn view(&self, closed: std::ops::Range<u64>) -> BlockStateView<'_> {
         BlockStateView {
-            w: &self.w,
             v: &self.v,
             v_old: &self.v_old,
             s: &self.s,
             r: closed.flat_map(|k| self.ring(k).iter().copied()).collect(),
-            h: &self.h,
             g: &self.g,
             delta_mean: &self.delta_mean,
             delta_sq: &self.delta_sq,
@@ -1113,7 +1126,7 @@ impl Block {
         }
     }
 
-    fn mismatch(&self, s: &BlockState, features: usize, closed: usize) -> Option<String> {
+    fn mismatch(&self, s: &BlockState, closed: usize) -> Option<String> {
         let len = self.len;
         let per_demon = [
             &s.v,
@@ -1124,14 +1137,10 @@ impl Block {
             &s.delta_sq,
             &s.delta,
         ];
-        let ok = s.w.len() == features * len
-            && s.h.len() == self.h.len()
-            && s.nonfinite.len() == len
+        let ok = s.nonfinite.len() == len
             && s.r.len() == closed * len
             && per_demon.iter().all(|v| v.len() == len);
-        (!ok).then(|| {
-            format!("a block of another shape than this horde's {len} demons x {features} features")
-        })
+        (!ok).then(|| format!("a block of another size than this horde's {len} demons"))
     }
 
     /// Copies `s` in (the shapes were checked), keeping this block's own
@@ -1141,11 +1150,9 @@ impl Block {
         for (k, r) in closed.zip(s.r.chunks_exact(len)) {
             self.r[slot(k) as usize * len..][..len].copy_from_slice(r);
         }
-        self.w.copy_from_slice(&s.w);
         self.v.copy_from_slice(&s.v);
         self.v_old.copy_from_slice(&s.v_old);
         self.s.copy_from_slice(&s.s);
-        self.h.copy_from_slice(&s.h);
         self.g.copy_from_slice(&s.g);
         self.delta_mean.copy_from_slice(&s.delta_mean);
         self.delta_sq.copy_from_slice(&s.delta_sq);

@@ -610,6 +610,11 @@ impl Horde {
         })
     }
 
+    /// Every RUPEE monitor's value, in the order they were asked for.
+    pub fn rupee_values(&self) -> impl Iterator<Item = f64> + '_ {
+        self.rupee.iter().map(Rupee::value)
+    }
+
     /// RUPEE of a monitored demon (see [`HordeBuilder::monitor_rupee`]).
     pub fn rupee(&self, id: DemonId) -> Option<f64> {
         self.rupee
@@ -787,6 +792,7 @@ impl Horde {
         w.put(head)?;
         for g in &self.groups {
             w.put(&g.view())?;
+            g.write_weights(w)?;
         }
         Ok(())
     }
@@ -850,6 +856,7 @@ impl Horde {
             if let Some(why) = g.mismatch(&state) {
                 return Err(refuse(format!("group {k}: {why}")));
             }
+            g.skip_weights(r)?;
         }
         Ok(head)
     }
@@ -914,6 +921,7 @@ impl Horde {
                 return Err(changed(Error::invalid("group", why)));
             }
             g.import(state);
+            g.read_weights(r).map_err(changed)?;
         }
         self.rupee = head.rupee;
         self.steps = head.steps;

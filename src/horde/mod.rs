@@ -9,23 +9,27 @@
 //! the fast path is tested against. This module does not act: control reads
 //! predictions from here, never the other way round.
 
+mod block;
 mod columns;
 mod control;
 mod custom;
 mod group;
+mod gtd;
 mod kernels;
 mod reference;
 mod rupee;
+mod state;
 mod stream;
+mod trace;
 
 #[cfg(feature = "experiments")]
 pub(crate) use columns::Columns;
 pub use control::{ControlSpec, GqDemon};
 pub use custom::{Demon, PlainDemon, Transition};
-pub use group::TraceMethod;
 pub use reference::ReferenceHorde;
 pub use rupee::RupeeParams;
 pub use stream::SensorPolicy;
+pub use trace::TraceMethod;
 
 use rayon::prelude::*;
 
@@ -33,9 +37,11 @@ use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::learn::{Answer, Learner, Trace};
 use crate::question::{ActionTaken, Question, TargetPolicy};
-use group::{Block, Group, GroupKey, GroupView, Member, Signals, StepInput};
+use block::{Block, StepInput};
+use group::{Group, GroupKey, GroupView, Member};
 use rupee::Rupee;
 use stream::{FeatureStream, check_signal, first_nonfinite};
+use trace::Signals;
 
 /// A declarative demon: a question, an answer, and a name for reports.
 #[derive(Clone, Debug)]
@@ -672,7 +678,7 @@ impl Horde {
                 lambda: g.key.lambda.constant(),
                 demons: g.len(),
                 trace_nnz: g.trace_nnz(),
-                method: g.method,
+                method: g.method(),
             })
             .collect()
     }
@@ -791,7 +797,7 @@ impl Horde {
     ) -> Result<()> {
         w.put(head)?;
         for g in &self.groups {
-            w.put(&g.view())?;
+            w.put(&g.state())?;
             g.write_weights(w)?;
         }
         Ok(())
@@ -852,7 +858,7 @@ impl Horde {
             ));
         }
         for (k, g) in self.groups.iter().enumerate() {
-            let state: group::GroupState = r.take()?;
+            let state: state::LoadedGroup = r.take()?;
             if let Some(why) = g.mismatch(&state) {
                 return Err(refuse(format!("group {k}: {why}")));
             }
@@ -916,7 +922,7 @@ impl Horde {
         };
         let _: HordeHead = r.take().map_err(changed)?;
         for g in &mut self.groups {
-            let state: group::GroupState = r.take().map_err(changed)?;
+            let state: state::LoadedGroup = r.take().map_err(changed)?;
             if let Some(why) = g.mismatch(&state) {
                 return Err(changed(Error::invalid("group", why)));
             }

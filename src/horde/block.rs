@@ -1,0 +1,394 @@
+//! A block of a group's demons and its part of the batched step.
+//!
+//! A block's weights are feature-major: for each feature, its demons'
+//! weights are contiguous, so that the step's three passes are vertical
+//! operations over the block's demons:
+//!
+//! 1. pass 1: v'_i = sum over active j of W[j][i] (a vertical sum of m columns);
+//! 2. per demon: delta_i, the weight-change vectors A (and B for true online);
+//! 3. pass 2: for each planned column j, W[j] += a_j A + b_j B (an axpy).
+
+use super::columns::Columns;
+use super::group::GroupView;
+pub(crate) use super::group::Member;
+use super::gtd::Gtd;
+use super::kernels;
+use super::trace::{EPOCHS, EpochTrace, Folds, slot};
+use crate::learn::{Learner, StepSize};
+use crate::question::Cumulant;
+
+/// A block of a group's demons: weights feature-major, n rows of `len` weights.
+pub(crate) struct Block {
+    pub ids: Vec<usize>,
+    pub len: usize,
+    /// U (deferred) or W (direct), `features * len`, feature-major.
+    pub w: Columns,
+    /// Cached prediction W_t . x_t.
+    pub v: Vec<f64>,
+    /// w_{t-1} . x_t (true online).
+    pub v_old: Vec<f64>,
+    /// Deferred weight scalars.
+    pub s: Vec<f64>,
+    /// Deferred: R'_k of each closed live epoch k, `len` at slot k % EPOCHS.
+    pub r: Vec<f64>,
+    pub alpha: Vec<f64>,
+    pub per_active: Vec<bool>,
+    /// GTD(lambda) groups only: the secondary weights and their step.
+    pub gtd: Option<Gtd>,
+    pub cumulant: Vec<Cumulant>,
+    pub terminal: Vec<Cumulant>,
+    /// Exponential averages of delta and delta^2 (UDE).
+    pub delta_mean: Vec<f64>,
+    pub delta_sq: Vec<f64>,
+    /// The step at which the demon's prediction or TD error first became non-finite.
+    pub nonfinite: Vec<Option<u64>>,
+    /// The latest TD error delta_t.
+    pub delta: Vec<f64>,
+    pub acc: Vec<f64>,
+    pub a32: Vec<f32>,
+    pub b32: Vec<f32>,
+    /// Lanes a kernel could not store a finite weight for this step (see `kernels`).
+    pub bad: Vec<u32>,
+}
+
+/// Everything a block reads during a step.
+pub(crate) struct StepInput<'a> {
+    /// x_t.
+    pub x: &'a [u32],
+    /// lambda(S_{t+1}).
+    pub lambda: f64,
+    /// Index of this step (for diagnostics).
+    pub step: u64,
+    /// Rate of the UDE averages.
+    pub ude_rate: f64,
+    pub x_next: &'a [u32],
+    pub active_now: usize,
+    pub observation: &'a [f64],
+    pub gamma: f64,
+}
+
+impl Block {
+    /// A block of `members` over `features` columns, with GTD(lambda)'s
+    /// secondary weights if `gtd`, and the deferred method's ring if `deferred`.
+    pub fn new(members: Vec<Member>, features: usize, gtd: bool, deferred: bool) -> Self {
+        let len = members.len();
+        let mut block = Block {
+            gtd: gtd.then(|| Gtd::new(&members, features)),
+            ids: Vec::with_capacity(len),
+            len,
+            w: Columns::zeroed(features * len),
+            v: vec![0.0; len],
+            v_old: vec![0.0; len],
+            s: vec![0.0; len],
+            r: vec![0.0; if deferred { EPOCHS as usize * len } else { 0 }],
+            alpha: Vec::with_capacity(len),
+            per_active: Vec::with_capacity(len),
+            cumulant: Vec::with_capacity(len),
+            terminal: Vec::with_capacity(len),
+            delta_mean: vec![0.0; len],
+            delta_sq: vec![0.0; len],
+            nonfinite: vec![None; len],
+            delta: vec![0.0; len],
+            acc: vec![0.0; len],
+            a32: vec![0.0; len],
+            b32: vec![0.0; len],
+            bad: vec![0; len],
+        };
+        for m in members {
+            block.ids.push(m.id);
+            let (base, per_active) = match m.step_size {
+                StepSize::Fixed(a) => (a, false),
+                StepSize::PerActive(a) => (a, true),
+            };
+            block.alpha.push(base);
+            block.per_active.push(per_active);
+            block.cumulant.push(m.cumulant);
+            block.terminal.push(m.terminal);
+        }
+        block
+    }
+
+    /// Zeroes one demon's weights and state and thaws it.
+    pub fn reset(&mut self, slot: usize, features: usize) {
+        let len = self.len;
+        for j in 0..features {
+            self.w[j * len + slot] = 0.0;
+        }
+        if let Some(gtd) = &mut self.gtd {
+            for j in 0..features {
+                gtd.h[j * len + slot] = 0.0;
+            }
+            gtd.g[slot] = 0.0;
+        }
+        for r in self.r.chunks_exact_mut(len) {
+            r[slot] = 0.0;
+        }
+        for v in [
+            &mut self.v,
+            &mut self.v_old,
+            &mut self.s,
+            &mut self.delta_mean,
+            &mut self.delta_sq,
+            &mut self.delta,
+        ] {
+            v[slot] = 0.0;
+        }
+        self.nonfinite[slot] = None;
+    }
+
+    /// R'_k of epoch k (deferred groups).
+    pub(crate) fn ring(&self, k: u64) -> &[f64] {
+        &self.r[slot(k) as usize * self.len..][..self.len]
+    }
+
+    /// alpha_t of the demon at `slot` for a step with `active` active features.
+    pub fn alpha_at(&self, slot: usize, active: usize) -> f64 {
+        if self.per_active[slot] {
+            self.alpha[slot] / active.max(1) as f64
+        } else {
+            self.alpha[slot]
+        }
+    }
+
+    /// delta_t of demon `i` given its v(x_{t+1}), recorded with its UDE
+    /// averages: delta = c + (1 - gamma) z + gamma v' - v. A non-finite delta
+    /// freezes the demon (see [`contain`](Self::contain)).
+    pub(crate) fn td_error(&mut self, i: usize, v_next: f64, input: &StepInput<'_>) -> f64 {
+        let (gamma, o) = (input.gamma, input.observation);
+        let z = if gamma < 1.0 {
+            (1.0 - gamma) * self.terminal[i].eval(o)
+        } else {
+            0.0
+        };
+        let delta = self.cumulant[i].eval(o) + z + gamma * v_next - self.v[i];
+        self.delta[i] = delta;
+        if !delta.is_finite() {
+            self.freeze(i, input.step);
+        }
+        if self.nonfinite[i].is_none() {
+            let r = input.ude_rate;
+            self.delta_mean[i] += r * (delta - self.delta_mean[i]);
+            self.delta_sq[i] += r * (delta * delta - self.delta_sq[i]);
+        }
+        delta
+    }
+
+    /// Containment, the one rule every learner and trace method follows: a
+    /// demon's update is void once its TD error or any coefficient of its
+    /// update (in f64 or as the f32 the kernels use) is NaN or infinite, or
+    /// a weight a kernel would store is NaN or beyond
+    /// [`kernels::WEIGHT_LIMIT`] (f32::MAX / 16). From that step the demon is frozen: its
+    /// weights keep their last finite values and take no further update, and
+    /// no other demon's numbers change (every kernel is per demon).
+    /// `Horde::reset` thaws it.
+    ///
+    /// Returns `update` if demon `i` learns this step, None if it is frozen.
+    pub(crate) fn contain<const N: usize>(
+        &mut self,
+        i: usize,
+        step: u64,
+        update: [f64; N],
+    ) -> Option<[f64; N]> {
+        let finite = update
+            .iter()
+            .all(|&c| c.is_finite() && (c as f32).is_finite());
+        if !finite {
+            self.freeze(i, step);
+        }
+        self.nonfinite[i].is_none().then_some(update)
+    }
+
+    /// Freezes demon `i` from `step` on (if it is not frozen already).
+    fn freeze(&mut self, i: usize, step: u64) {
+        self.nonfinite[i].get_or_insert(step);
+    }
+
+    /// Freezes every demon a kernel could not store a finite weight for.
+    pub(crate) fn freeze_bad(&mut self, step: u64) {
+        for i in 0..self.len {
+            if self.bad[i] != 0 {
+                self.bad[i] = 0;
+                self.freeze(i, step);
+            }
+        }
+    }
+
+    fn sum_columns(&mut self, x: &[u32]) {
+        kernels::sum_columns(&self.w, self.len, x, &mut self.acc, &mut self.a32);
+    }
+
+    pub(crate) fn start(&mut self, x: &[u32], step: u64) {
+        self.freeze_bad(step);
+        if let Some(gtd) = &mut self.gtd {
+            kernels::sum_columns(&gtd.h, self.len, x, &mut self.acc, &mut self.a32);
+            gtd.g.copy_from_slice(&self.acc);
+        }
+        self.sum_columns(x);
+        self.v.copy_from_slice(&self.acc);
+        self.v_old.iter_mut().for_each(|v| *v = 0.0);
+    }
+
+    /// U_j += a_j S over `cols`, in f64, then S = 0.
+    pub(crate) fn fold(&mut self, cols: &[u32], a: &[f64]) {
+        kernels::fold(&mut self.w, self.len, cols, a, &self.s, &mut self.bad);
+        self.s.iter_mut().for_each(|s| *s = 0.0);
+    }
+
+    /// U_j += c_j R'_k over columns of closed epochs (deferred groups).
+    pub(crate) fn catch_up(&mut self, f: &Folds) {
+        if !f.cols.is_empty() {
+            kernels::fold_rows(
+                &mut self.w,
+                self.len,
+                &f.cols,
+                &f.coef,
+                &f.slots,
+                &self.r,
+                &mut self.bad,
+            );
+        }
+    }
+
+    /// Closes the open epoch: R'_k += π(k, cur) S for the live epochs in
+    /// `ring` (the closing one last, where R' = S), then S = 0.
+    fn close_epoch(&mut self, ring: &[(u32, f64)]) {
+        let len = self.len;
+        let Some((&(last, _), older)) = ring.split_last() else {
+            return;
+        };
+        for &(k, pi) in older {
+            let r = &mut self.r[k as usize * len..][..len];
+            for (r, &s) in r.iter_mut().zip(&self.s) {
+                *r += pi * s;
+            }
+        }
+        self.r[last as usize * len..][..len].copy_from_slice(&self.s);
+        self.s.iter_mut().for_each(|s| *s = 0.0);
+    }
+
+    /// One step of this block's demons with the group's plan.
+    pub fn step(&mut self, view: &GroupView<'_>, input: &StepInput<'_>) {
+        if view.learner == Learner::Gtd {
+            return self.step_gtd(view, input);
+        }
+        let plan = view.plan;
+        let deferred = view.epochs.is_some();
+        if deferred {
+            self.catch_up(&plan.evict);
+            self.close_epoch(&plan.cut);
+            self.catch_up(&plan.lazy);
+            self.freeze_bad(input.step);
+        }
+        self.sum_columns(input.x_next);
+        let dutch = view.learner == Learner::TrueOnline;
+        for i in 0..self.len {
+            let v_next = self.acc[i] + plan.x_hat * self.s[i];
+            let delta = self.td_error(i, v_next, input);
+            let (a, b) = if dutch {
+                let dv = self.v[i] - self.v_old[i];
+                (delta + dv, -plan.alpha_t * dv)
+            } else {
+                (self.alpha_at(i, input.active_now) * delta, 0.0)
+            };
+            // S_i += P a moves W by a e_t (deferred); void, S_i stays as it is.
+            let s_next = if deferred {
+                self.s[i] + plan.p * a
+            } else {
+                0.0
+            };
+            let (a, b) = match self.contain(i, input.step, [a, b, s_next]) {
+                Some([a, b, s_next]) => {
+                    self.s[i] = s_next;
+                    (a, b)
+                }
+                None => (0.0, 0.0),
+            };
+            self.v[i] = v_next + a * plan.ex + b * plan.overlap;
+            self.v_old[i] = v_next;
+            self.a32[i] = a as f32;
+            self.b32[i] = b as f32;
+        }
+        if deferred && !plan.fold {
+            // Pass 2 moves S into U on the trace's changed columns.
+            for (a, &s) in self.a32.iter_mut().zip(&self.s) {
+                *a = s as f32;
+            }
+        }
+        if plan.b.is_empty() {
+            kernels::axpy(
+                &mut self.w,
+                self.len,
+                &plan.cols,
+                &plan.a,
+                &self.a32,
+                &mut self.bad,
+            );
+        } else {
+            kernels::axpy2(
+                &mut self.w,
+                self.len,
+                &plan.cols,
+                (&plan.a, &self.a32),
+                (&plan.b, &self.b32),
+                &mut self.bad,
+            );
+        }
+        if plan.fold {
+            kernels::fold(
+                &mut self.w,
+                self.len,
+                &plan.fold_cols,
+                &plan.fold_a,
+                &self.s,
+                &mut self.bad,
+            );
+            self.close_epoch(&plan.close);
+        }
+        self.freeze_bad(input.step);
+        if let Some(epochs) = view.epochs {
+            for i in 0..self.len {
+                if self.nonfinite[i] == Some(input.step) {
+                    self.materialize(i, epochs);
+                }
+            }
+        }
+    }
+
+    /// The part of demon i's weight on column j that the deferred trace
+    /// holds: W_j - U_j = c_j S_i in the open epoch, c_j (R'_{k_j} + π(k_j) S_i)
+    /// for a column of a closed epoch (which also holds its share of the open one).
+    pub fn deferred_share(&self, tr: &EpochTrace, j: usize, i: usize) -> f64 {
+        let (c, k) = (tr.coef[j], tr.epoch[j]);
+        if c == 0.0 {
+            0.0
+        } else if k == tr.cur {
+            c * self.s[i]
+        } else {
+            c * (self.ring(k)[i] + tr.pi(k) * self.s[i])
+        }
+    }
+
+    /// Moves demon i's deferred weight into U (U_j += its
+    /// [`deferred_share`](Self::deferred_share) over the trace) and zeroes its S
+    /// and R': a demon frozen this way keeps exactly these f32 weights, since
+    /// every later update of U scales its zero S. O(n), once per frozen demon.
+    fn materialize(&mut self, i: usize, tr: &EpochTrace) {
+        let len = self.len;
+        for j in 0..tr.coef.len() {
+            let share = self.deferred_share(tr, j, i);
+            if share == 0.0 {
+                continue;
+            }
+            let u = &mut self.w[j * len + i];
+            let moved = (f64::from(*u) + share) as f32;
+            // The kernels' rule: a weight beyond the limit keeps its last value.
+            if moved.abs() <= kernels::WEIGHT_LIMIT {
+                *u = moved;
+            }
+        }
+        self.s[i] = 0.0;
+        for r in self.r.chunks_exact_mut(len) {
+            r[i] = 0.0;
+        }
+    }
+}

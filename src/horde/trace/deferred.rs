@@ -1,0 +1,233 @@
+//! The deferred trace: e_t = P_t * ê_t and W = U + ê ⊗ S (U stored, S one
+//! scalar per demon).
+//!
+//! Decaying the trace only scales P; adding the active features
+//! changes ê on those m columns, and keeping W fixed while ê changes means
+//! U_j -= Δê_j S there. The weight update W += A ⊗ e becomes S += P A. A step
+//! costs O(m d) whatever the trace's length. As P shrinks, U's entries grow
+//! like 1/P and cancel, so when P would fall below `rebase_below` (or the
+//! trace is cut by gamma lambda = 0 or rho = 0) the *epoch* ends: S is
+//! kept (as R'_k, below), S restarts at 0 and P at 1.
+//!
+//! Folding the old epoch's ê ⊗ S into U at once would touch the whole trace
+//! (thousands of columns) every few steps. Instead each column keeps its
+//! coefficient c_j in the units of the epoch k_j it was last touched in, and
+//! every closed epoch k keeps R'_k = sum over closed epochs l >= k of
+//! π(k, l) S_l, with π(k, l) the product of the closing scales of epochs
+//! k..l-1. Then W_j = U_j + c_j R'_{k_j} for a column of a closed epoch, and
+//! a column is brought into the open epoch (U_j += c_j R'_{k_j}, c_j *=
+//! π(k_j, now)) when it is next active, which the step touches anyway. Only
+//! columns idle for [`EPOCHS`]/2 epochs are ever folded on their own.
+
+use super::{Advance, Plan, TraceRule, merge_cols};
+
+/// Epochs a deferred group keeps at most; when the ring is nearly full, the
+/// columns idle since the older half are folded into U.
+pub(crate) const EPOCHS: u64 = 32;
+
+/// The most closed epochs a deferred trace holds besides the open one
+/// (`cur - oldest`): one slot of the ring each. A step closes at most two
+/// (a rho = 0 cut and a fold), so it begins with at most `MAX_CLOSED - 2`.
+pub(crate) const MAX_CLOSED: u64 = EPOCHS - 1;
+
+/// The deferred trace: e_j = P c_j π(k_j) (see the module docs), kept dense.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct EpochTrace {
+    /// c_j, in the units of epoch k_j; 0 off the trace.
+    pub coef: Vec<f64>,
+    /// k_j.
+    pub epoch: Vec<u64>,
+    /// The open epoch.
+    pub cur: u64,
+    /// No coefficient is in an epoch older than this.
+    pub oldest: u64,
+    /// π(k, cur) at slot k % EPOCHS for oldest <= k <= cur (1 at cur).
+    pub pi: Vec<f64>,
+    /// P.
+    pub scale: f64,
+}
+
+pub(crate) fn slot(k: u64) -> u32 {
+    (k % EPOCHS) as u32
+}
+
+impl EpochTrace {
+    pub fn new(features: usize) -> Self {
+        EpochTrace {
+            coef: vec![0.0; features],
+            epoch: vec![0; features],
+            cur: 0,
+            oldest: 0,
+            pi: vec![1.0; EPOCHS as usize],
+            scale: 1.0,
+        }
+    }
+
+    pub fn pi(&self, k: u64) -> f64 {
+        self.pi[slot(k) as usize]
+    }
+
+    /// Ends the open epoch, whose ê becomes the next one's at scale `rho`:
+    /// `ring` gets (slot, π(k, cur)) of every live epoch, the closing one last,
+    /// for the blocks' R'_k += π S (R'_cur = S).
+    fn close(&mut self, rho: f64, ring: &mut Vec<(u32, f64)>) {
+        ring.clear();
+        for k in self.oldest..=self.cur {
+            ring.push((slot(k), self.pi(k)));
+            self.pi[slot(k) as usize] *= rho;
+        }
+        self.cur += 1;
+        self.pi[slot(self.cur) as usize] = 1.0;
+    }
+
+    /// Brings column j into the open epoch; if it carries deferred weight,
+    /// records (j, c_j, slot of k_j) for the blocks' U_j += c_j R'_{k_j}.
+    pub fn catch_up(&mut self, j: u32, out: &mut Folds) {
+        let ju = j as usize;
+        let k = self.epoch[ju];
+        if k == self.cur {
+            return;
+        }
+        let c = self.coef[ju];
+        if c != 0.0 {
+            out.cols.push(j);
+            out.coef.push(c);
+            out.slots.push(slot(k));
+            self.coef[ju] = c * self.pi(k);
+        }
+        self.epoch[ju] = self.cur;
+    }
+
+    /// Nonzero entries of e.
+    pub fn nnz(&self) -> usize {
+        (0..self.coef.len())
+            .filter(|&j| self.coef[j] != 0.0 && self.pi(self.epoch[j]) != 0.0)
+            .count()
+    }
+
+    /// The trace of an episode's start, `add` on every feature of x_0, after
+    /// bringing every column into the open epoch. Returns what the blocks
+    /// fold first: the closed epochs' columns (U_j += c_j R'_k), then the
+    /// open epoch's (U_j += ê_j S).
+    pub fn restart(&mut self, x: &[u32], add: f64) -> (Folds, Folds) {
+        let (mut old, mut open) = (Folds::default(), Folds::default());
+        for j in 0..self.coef.len() {
+            self.catch_up(j as u32, &mut old);
+            if self.coef[j] != 0.0 {
+                open.cols.push(j as u32);
+                open.coef.push(self.coef[j]);
+            }
+        }
+        self.coef.iter_mut().for_each(|c| *c = 0.0);
+        self.cur += 1;
+        self.oldest = self.cur;
+        self.epoch.iter_mut().for_each(|k| *k = self.cur);
+        self.pi[slot(self.cur) as usize] = 1.0;
+        self.scale = 1.0;
+        for &j in x {
+            self.coef[j as usize] = add;
+        }
+        (old, open)
+    }
+
+    /// Keeps room in the ring for two closes this step: when it is nearly full,
+    /// brings every column of the older half into the open epoch.
+    fn make_room(&mut self, out: &mut Folds) {
+        if self.cur - self.oldest + 2 <= MAX_CLOSED {
+            return;
+        }
+        let keep = self.cur - EPOCHS / 2;
+        for j in 0..self.coef.len() {
+            if self.epoch[j] < keep {
+                self.catch_up(j as u32, out);
+            }
+        }
+        self.oldest = keep;
+    }
+}
+
+/// Columns to bring into the open epoch: U_j += coef R'_slot.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Folds {
+    pub cols: Vec<u32>,
+    pub coef: Vec<f64>,
+    pub slots: Vec<u32>,
+}
+
+impl Folds {
+    pub fn clear(&mut self) {
+        self.cols.clear();
+        self.coef.clear();
+        self.slots.clear();
+    }
+}
+
+impl Advance<'_> {
+    pub fn deferred(&self, tr: &mut EpochTrace, plan: &mut Plan, rebase_below: f64) {
+        let (x, x_next, sig) = (self.x, self.x_next, self.sig);
+        let beta = sig.gamma * sig.lambda;
+        tr.make_room(&mut plan.evict);
+        let mut p = tr.scale;
+        if sig.rho == 0.0 {
+            tr.close(0.0, &mut plan.cut);
+            tr.scale = 1.0;
+            p = 0.0;
+        } else if sig.rho != 1.0 {
+            tr.scale *= sig.rho;
+            p = tr.scale;
+        }
+        let mut x_hat = 0.0;
+        for &j in x_next {
+            tr.catch_up(j, &mut plan.lazy);
+            x_hat += tr.coef[j as usize];
+        }
+        plan.p = p;
+        plan.x_hat = x_hat;
+        plan.ex = p * x_hat;
+        let increment = self.increment(beta, plan.ex);
+        let p_next = tr.scale * beta;
+        plan.fold = beta == 0.0 || p_next < rebase_below || p_next > 1.0 / rebase_below;
+        if plan.fold {
+            // Pass 2 folds x_{t+1} (U += ê ⊗ S) and the epoch closes; x_{t+1}
+            // starts the next one holding e_{t+1} itself (P = 1).
+            plan.fold_cols.extend_from_slice(x_next);
+            plan.fold_a
+                .extend(x_next.iter().map(|&j| tr.coef[j as usize]));
+            if self.rule == TraceRule::Dutch {
+                plan.cols.extend_from_slice(x);
+                plan.a.resize(x.len(), 0.0);
+                plan.b.resize(x.len(), 1.0);
+            }
+            tr.close(p_next, &mut plan.close);
+            for &j in x_next {
+                let d = tr.coef[j as usize] * p_next;
+                tr.coef[j as usize] = d + increment(d);
+                tr.epoch[j as usize] = tr.cur;
+            }
+            tr.scale = 1.0;
+        } else {
+            // ê_j += Δ_j on x_{t+1}; W stays fixed if U_j -= Δ_j S there.
+            plan.scratch.clear();
+            for &j in x_next {
+                let v = tr.coef[j as usize];
+                let delta = increment(p_next * v) / p_next;
+                plan.scratch.push(-delta as f32);
+                tr.coef[j as usize] = v + delta;
+            }
+            tr.scale = p_next;
+            if self.rule == TraceRule::Dutch {
+                merge_cols(
+                    x_next,
+                    &plan.scratch,
+                    x,
+                    &mut plan.cols,
+                    &mut plan.a,
+                    &mut plan.b,
+                );
+            } else {
+                plan.cols.extend_from_slice(x_next);
+                plan.a.extend_from_slice(&plan.scratch);
+            }
+        }
+    }
+}

@@ -1,0 +1,133 @@
+//! The direct trace: e itself, sparse, as sorted columns and values.
+
+use super::{Advance, Plan, TraceRule, merge_cols};
+
+/// The shared sparse trace: e_j = val_j for j in idx (sorted).
+#[derive(Clone, Debug, Default)]
+pub(crate) struct SparseTrace {
+    pub idx: Vec<u32>,
+    pub val: Vec<f64>,
+    next_idx: Vec<u32>,
+    next_val: Vec<f64>,
+}
+
+impl SparseTrace {
+    /// An empty trace.
+    pub fn new() -> Self {
+        SparseTrace::default()
+    }
+
+    /// Nonzero entries.
+    pub fn nnz(&self) -> usize {
+        self.idx.len()
+    }
+
+    /// The trace of an episode's start: `add` on every feature of x_0.
+    pub fn restart(&mut self, x: &[u32], add: f64) {
+        self.idx.clear();
+        self.val.clear();
+        self.idx.extend_from_slice(x);
+        self.val.resize(x.len(), add);
+    }
+
+    /// sum over j in x of val_j (in val's units).
+    fn dot(&self, x: &[u32]) -> f64 {
+        let (mut a, mut b, mut sum) = (0, 0, 0.0);
+        while a < self.idx.len() && b < x.len() {
+            match self.idx[a].cmp(&x[b]) {
+                std::cmp::Ordering::Less => a += 1,
+                std::cmp::Ordering::Greater => b += 1,
+                std::cmp::Ordering::Equal => {
+                    sum += self.val[a];
+                    a += 1;
+                    b += 1;
+                }
+            }
+        }
+        sum
+    }
+
+    /// Rewrites the trace: entries outside x become `keep(val)`, entries in x
+    /// become `hit(val or 0)`; results with |value| <= `drop_at_most` are removed
+    /// unless in x.
+    fn merge(
+        &mut self,
+        x: &[u32],
+        keep: impl Fn(f64) -> f64,
+        mut hit: impl FnMut(f64) -> f64,
+        drop_at_most: f64,
+    ) {
+        self.next_idx.clear();
+        self.next_val.clear();
+        let (mut a, mut b) = (0, 0);
+        loop {
+            let ia = self.idx.get(a).copied().unwrap_or(u32::MAX);
+            let ib = x.get(b).copied().unwrap_or(u32::MAX);
+            if ia == u32::MAX && ib == u32::MAX {
+                break;
+            }
+            if ia < ib {
+                let v = keep(self.val[a]);
+                if v.abs() > drop_at_most {
+                    self.next_idx.push(ia);
+                    self.next_val.push(v);
+                }
+                a += 1;
+            } else {
+                let old = if ia == ib {
+                    a += 1;
+                    self.val[a - 1]
+                } else {
+                    0.0
+                };
+                self.next_idx.push(ib);
+                self.next_val.push(hit(old));
+                b += 1;
+            }
+        }
+        std::mem::swap(&mut self.idx, &mut self.next_idx);
+        std::mem::swap(&mut self.val, &mut self.next_val);
+    }
+}
+
+impl Advance<'_> {
+    pub fn direct(&self, tr: &mut SparseTrace, plan: &mut Plan, drop_at_most: f64) {
+        let (x, x_next, sig) = (self.x, self.x_next, self.sig);
+        let beta = sig.gamma * sig.lambda;
+        if sig.rho == 0.0 {
+            tr.idx.clear();
+            tr.val.clear();
+        } else if sig.rho != 1.0 {
+            tr.val.iter_mut().for_each(|v| *v *= sig.rho);
+        }
+        plan.p = if tr.idx.is_empty() { 0.0 } else { 1.0 };
+        plan.x_hat = tr.dot(x_next);
+        plan.ex = plan.x_hat;
+        // Pass 2 uses e_t itself (plus x_t for true online).
+        if self.rule == TraceRule::Dutch {
+            plan.scratch.clear();
+            plan.scratch.extend(tr.val.iter().map(|&v| v as f32));
+            merge_cols(
+                &tr.idx,
+                &plan.scratch,
+                x,
+                &mut plan.cols,
+                &mut plan.a,
+                &mut plan.b,
+            );
+        } else {
+            plan.cols.extend_from_slice(&tr.idx);
+            plan.a.extend(tr.val.iter().map(|&v| v as f32));
+        }
+        let increment = self.increment(beta, plan.ex);
+        tr.merge(
+            x_next,
+            |e| beta * e,
+            |e| {
+                let d = beta * e;
+                d + increment(d)
+            },
+            drop_at_most,
+        );
+    }
+}

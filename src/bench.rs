@@ -13,6 +13,7 @@ use serde::Serialize;
 
 use crate::error::{Error, Result};
 use crate::horde::{Horde, ReferenceHorde, TraceMethod};
+use crate::system::{peak_resident_bytes, reset_peak_resident};
 use crate::workload;
 
 /// What to run.
@@ -391,18 +392,6 @@ impl BenchReport {
     }
 }
 
-/// Resident memory of this process (Linux; 0 elsewhere).
-pub fn resident_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmRSS:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-        })
-        .map_or(0, |kib| kib * 1024)
-}
-
 /// One row of `horde bench --sweep`.
 #[derive(Clone, Debug, Serialize)]
 pub struct SweepRow {
@@ -418,23 +407,6 @@ pub struct SweepRow {
     pub peak_memory_ratio: f64,
     /// Steps per second on all threads divided by those on one.
     pub speedup_over_one_thread: f64,
-}
-
-/// Starts the peak resident memory afresh from the current (Linux; a no-op elsewhere).
-fn reset_peak_resident() {
-    let _ = std::fs::write("/proc/self/clear_refs", "5");
-}
-
-/// Peak resident memory of this process (Linux; 0 elsewhere).
-pub fn peak_resident_bytes() -> u64 {
-    std::fs::read_to_string("/proc/self/status")
-        .ok()
-        .and_then(|s| {
-            s.lines()
-                .find(|l| l.starts_with("VmHWM:"))
-                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
-        })
-        .map_or(0, |kib| kib * 1024)
 }
 
 /// The bench over 1,000 to 400,000 demons (capped by memory), on all threads and on one.

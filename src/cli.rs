@@ -481,20 +481,6 @@ fn fits(flag: &str, features: usize, demons: usize, copies: u64) -> Result<()> {
     let need = (features as u64)
         .checked_mul(demons as u64)
         .and_then(|w| w.checked_mul(4 * copies));
-    let avail = crate::system::available_memory();
-    match (need, avail) {
-        (None, _) => Err(argument(
-            flag,
-            format!("{demons} demons over {features} features overflow any memory"),
-        )),
-        (Some(need), Some(avail)) if need > avail / 10 * 8 => Err(argument(
-            flag,
-            format!(
-                "{demons} demons need {:.1} GiB of weights, more than 80% of the {:.1} GiB available",
-                need as f64 / (1u64 << 30) as f64,
-                avail as f64 / (1u64 << 30) as f64
-            ),
-        )),
-        _ => Ok(()),
-    }
+    crate::system::weights_fit(need)
+        .map_err(|why| argument(flag, format!("{demons} demons need {why}")))
 }

@@ -30,11 +30,12 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
-use crate::bench::{nexting_horde, peak_resident_bytes, resident_bytes};
+use crate::bench::nexting_horde;
 use crate::error::{Error, Result};
 use crate::horde::{ControlSpec, DemonSpec, Horde, RupeeParams, TraceMethod};
 use crate::learn::{Answer, Learner, StepSize, Target, Trace};
 use crate::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
+use crate::system::{peak_resident_bytes, resident_bytes};
 use crate::workload;
 
 /// What to run.

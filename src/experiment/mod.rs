@@ -40,29 +40,16 @@ pub fn load_bytes(demons: usize, features: usize) -> u64 {
     demons as u64 * features as u64 * 4
 }
 
-/// Memory the machine has available now, from /proc/meminfo (None elsewhere).
-pub fn available_memory() -> Option<u64> {
-    crate::system::available_memory()
-}
-
 /// A horde of `demons` demons of `preset` on `threads` threads, after checking it fits in memory.
 pub fn build_load(preset: &Preset, demons: usize, threads: usize) -> Result<Horde> {
     use crate::features::FeatureMap;
     let coder = preset.tile_coder();
-    let need = load_bytes(demons, coder.len());
-    if let Some(avail) = available_memory()
-        && need > avail / 10 * 8
-    {
-        return Err(Error::invalid(
+    crate::system::weights_fit(Some(load_bytes(demons, coder.len()))).map_err(|why| {
+        Error::invalid(
             "load",
-            format!(
-                "{demons} demons of '{}' need {:.1} GiB of weights, more than 80% of the {:.1} GiB available",
-                preset.name,
-                need as f64 / (1u64 << 30) as f64,
-                avail as f64 / (1u64 << 30) as f64
-            ),
-        ));
-    }
+            format!("{demons} demons of '{}' need {why}", preset.name),
+        )
+    })?;
     let mut b = Horde::builder(coder).threads(threads.max(1));
     for spec in preset.demons(demons) {
         b.add(spec)?;

@@ -53,18 +53,18 @@ pub(crate) struct Block {
 
 /// Everything a block reads during a step.
 pub(crate) struct StepInput<'a> {
-    /// x_t.
+    /// x_t, as weight columns.
     pub x: &'a [u32],
-    /// lambda(S_{t+1}).
-    pub lambda: f64,
+    /// x_{t+1}, as weight columns.
+    pub x_next: &'a [u32],
+    /// |x_t|, for per-active step sizes.
+    pub active_now: usize,
+    /// S_{t+1}, for the cumulants.
+    pub observation: &'a [f64],
     /// Index of this step (for diagnostics).
     pub step: u64,
     /// Rate of the UDE averages.
     pub ude_rate: f64,
-    pub x_next: &'a [u32],
-    pub active_now: usize,
-    pub observation: &'a [f64],
-    pub gamma: f64,
 }
 
 impl Block {
@@ -153,8 +153,14 @@ impl Block {
     /// delta_t of demon `i` given its v(x_{t+1}), recorded with its UDE
     /// averages: delta = c + (1 - gamma) z + gamma v' - v. A non-finite delta
     /// freezes the demon (see [`contain`](Self::contain)).
-    pub(crate) fn td_error(&mut self, i: usize, v_next: f64, input: &StepInput<'_>) -> f64 {
-        let (gamma, o) = (input.gamma, input.observation);
+    pub(crate) fn td_error(
+        &mut self,
+        i: usize,
+        v_next: f64,
+        gamma: f64,
+        input: &StepInput<'_>,
+    ) -> f64 {
+        let o = input.observation;
         let z = if gamma < 1.0 {
             (1.0 - gamma) * self.terminal[i].eval(o)
         } else {
@@ -283,7 +289,7 @@ impl Block {
         let dutch = view.learner == Learner::TrueOnline;
         for i in 0..self.len {
             let v_next = self.acc[i] + plan.x_hat * self.s[i];
-            let delta = self.td_error(i, v_next, input);
+            let delta = self.td_error(i, v_next, view.sig.gamma, input);
             let (a, b) = if dutch {
                 let dv = self.v[i] - self.v_old[i];
                 (delta + dv, -plan.alpha_t * dv)

@@ -157,9 +157,15 @@ impl Group {
         }
     }
 
-    /// Plans this step and advances the shared trace to e_{t+1}; the blocks then
-    /// run [`Block::step`] with the plan. `x` is x_t, `x_next` is x_{t+1}.
-    pub fn prepare(&mut self, x: &[u32], x_next: &[u32], sig: Signals) {
+    /// Plans this step from x_t (`x`) to x_{t+1} (`x_next`) under `sig` and
+    /// advances the shared trace to e_{t+1}; the blocks then each run
+    /// [`Block::step`] with the view returned beside them.
+    pub fn plan(
+        &mut self,
+        x: &[u32],
+        x_next: &[u32],
+        sig: Signals,
+    ) -> (GroupView<'_>, &mut [Block]) {
         let rule = self.trace_rule();
         let gtd = self.key.learner == Learner::Gtd;
         self.plan.clear(
@@ -176,6 +182,15 @@ impl Group {
         };
         self.trace.advance(&step, &mut self.plan);
         self.alpha_t = alpha_next;
+        (
+            GroupView {
+                plan: &self.plan,
+                learner: self.key.learner,
+                epochs: self.trace.epochs(),
+                sig,
+            },
+            &mut self.blocks,
+        )
     }
 
     /// The weights of the demon at `slot` of block `block`, as f64 (U + ê S for deferred).
@@ -197,18 +212,6 @@ impl Group {
     pub fn reset(&mut self, block: usize, slot: usize) {
         self.blocks[block].reset(slot, self.features);
     }
-
-    /// Read-only view the blocks use while they are borrowed mutably.
-    pub fn split(&mut self) -> (GroupView<'_>, &mut [Block]) {
-        (
-            GroupView {
-                plan: &self.plan,
-                learner: self.key.learner,
-                epochs: self.trace.epochs(),
-            },
-            &mut self.blocks,
-        )
-    }
 }
 
 /// A group's read-only step data, shared by its blocks.
@@ -218,4 +221,6 @@ pub(crate) struct GroupView<'a> {
     pub learner: Learner,
     /// The deferred trace as the plan left it (e_{t+1}), if the group holds one.
     pub epochs: Option<&'a EpochTrace>,
+    /// rho_t, gamma(S_{t+1}) and lambda(S_{t+1}).
+    pub sig: Signals,
 }

@@ -57,10 +57,10 @@ impl Block {
         kernels::sum_weighted(&gtd.h, len, &plan.cols, &plan.a, &mut gtd.eh, &mut self.a32);
         kernels::sum_columns(&gtd.h, len, input.x_next, &mut gtd.h_next, &mut self.a32);
         kernels::sum_columns(&self.w, len, input.x_next, &mut self.acc, &mut self.a32);
-        let correction = input.gamma * (1.0 - input.lambda);
+        let correction = view.sig.gamma * (1.0 - view.sig.lambda);
         for i in 0..len {
             let v_next = self.acc[i];
-            let delta = self.td_error(i, v_next, input);
+            let delta = self.td_error(i, v_next, view.sig.gamma, input);
             let alpha = self.alpha_at(i, input.active_now);
             let beta = gtd.beta[i].at(input.active_now);
             let update = [

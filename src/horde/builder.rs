@@ -1,0 +1,363 @@
+//! Building a horde: demons are checked as they are added, then grouped by
+//! what makes their traces identical, and their weights laid out in blocks.
+
+use super::group::{Group, GroupKey, Member};
+use super::rupee::Rupee;
+use super::stream::FeatureStream;
+use super::*;
+
+/// Collects demons and builds a [`Horde`].
+pub struct HordeBuilder {
+    features: Box<dyn FeatureMap>,
+    specs: Vec<DemonSpec>,
+    custom: Vec<(usize, Box<dyn Demon>)>,
+    count: usize,
+    threads: Option<usize>,
+    method: TraceMethod,
+    block_demons: Option<usize>,
+    ude_rate: f64,
+    rupee: Vec<(DemonId, RupeeParams)>,
+    sensor_policy: SensorPolicy,
+}
+
+impl HordeBuilder {
+    /// Adds a demon after checking it; it is batched unless its learner keeps
+    /// per-weight state of its own (Autostep), which then runs unbatched in the same step.
+    pub fn add(&mut self, spec: DemonSpec) -> Result<DemonId> {
+        spec.validate(self.count, self.features.sensors())?;
+        if spec.answer.learner == Learner::Autostep {
+            let (n, m) = (self.features.len(), self.features.max_active());
+            return Ok(self.add_custom(Box::new(PlainDemon::with_active(spec, n, m)?)));
+        }
+        self.specs.push(spec);
+        self.count += 1;
+        Ok(DemonId(self.count - 1))
+    }
+
+    /// Adds a GQ(lambda) control demon over the horde's features.
+    pub fn add_control(&mut self, spec: ControlSpec) -> Result<DemonId> {
+        spec.cumulant.validate(
+            &format!("control demon '{}': cumulant", spec.name),
+            self.features.sensors(),
+        )?;
+        let demon = GqDemon::new(spec, self.features.len())?;
+        Ok(self.add_custom(Box::new(demon)))
+    }
+
+    /// Adds a user-written demon; it runs inside the same parallel step.
+    pub fn add_custom(&mut self, demon: Box<dyn Demon>) -> DemonId {
+        self.custom.push((self.count, demon));
+        self.count += 1;
+        DemonId(self.count - 1)
+    }
+
+    /// Runs the step on a pool of `n` threads (default: rayon's global pool).
+    pub fn threads(mut self, n: usize) -> Self {
+        self.threads = Some(n);
+        self
+    }
+
+    /// How every group holds its trace (default: [`TraceMethod::Auto`], exact).
+    pub fn trace_method(mut self, method: TraceMethod) -> Self {
+        self.method = method;
+        self
+    }
+
+    /// Demons per block (default: sized so a block's active columns fit in cache).
+    pub fn block_demons(mut self, n: usize) -> Self {
+        self.block_demons = Some(n);
+        self
+    }
+
+    /// Tracks RUPEE for a batched TD(lambda) (accumulating) or GTD(lambda) demon.
+    /// It costs O(n) per step per monitored demon.
+    pub fn monitor_rupee(mut self, id: DemonId, params: RupeeParams) -> Self {
+        self.rupee.push((id, params));
+        self
+    }
+
+    /// Rate of the exponential averages behind UDE (default 0.01, about the last 100 steps).
+    pub fn ude_rate(mut self, rate: f64) -> Self {
+        self.ude_rate = rate;
+        self
+    }
+
+    /// What to do with an observation holding a NaN or infinite reading
+    /// (default [`SensorPolicy::Reject`]: the step is refused with an error).
+    pub fn sensor_policy(mut self, policy: SensorPolicy) -> Self {
+        self.sensor_policy = policy;
+        self
+    }
+
+    /// Groups the demons and allocates their weights, after checking every
+    /// parameter, the feature map, and that the weights fit in the memory
+    /// this machine has available.
+    pub fn build(self) -> Result<Horde> {
+        let pool = self.check_settings()?;
+        self.check_memory()?;
+        let stream = FeatureStream::new(self.features);
+        if let Some(why) = stream.order_problem() {
+            return Err(Error::invalid("feature map: column_order", why));
+        }
+        let (n, max_active) = (stream.map.len(), stream.map.max_active().max(1));
+        // Pass 1 reads a block's active columns and pass 2 writes them again:
+        // keep them (max_active * len * 4 bytes) within about 512 KiB of cache.
+        let block_len = self
+            .block_demons
+            .unwrap_or_else(|| (((512 << 10) / (4 * max_active)) / 16 * 16).clamp(16, 4096));
+        let mut slots = vec![Slot::Custom(0); self.count];
+        let mut names = vec![String::new(); self.count];
+        let custom_ids: Vec<usize> = self.custom.iter().map(|(id, _)| *id).collect();
+        let batched_ids = (0..self.count).filter(|i| !custom_ids.contains(i));
+        let groups = group(
+            self.specs,
+            batched_ids,
+            self.method,
+            n,
+            block_len,
+            &mut slots,
+            &mut names,
+        );
+        let mut custom = Vec::with_capacity(self.custom.len());
+        for (k, (id, demon)) in self.custom.into_iter().enumerate() {
+            slots[id] = Slot::Custom(k);
+            names[id] = demon.name().to_string();
+            custom.push((id, demon));
+        }
+        let actions = check_targets(&groups, &slots, &custom)?;
+        let rupee = self
+            .rupee
+            .into_iter()
+            .map(|(id, params)| monitor(id, params, &groups, &slots, n))
+            .collect::<Result<Vec<_>>>()?;
+        let work = groups.iter().map(Group::len).sum::<usize>() * max_active;
+        Ok(Horde {
+            stream,
+            signals: Vec::with_capacity(groups.len()),
+            groups,
+            custom,
+            slots,
+            names,
+            predictions: vec![0.0; self.count],
+            parallel: work >= PARALLEL_MIN_WORK
+                && pool.as_ref().is_none_or(|p| p.current_num_threads() > 1),
+            pool,
+            steps: 0,
+            ude_rate: self.ude_rate,
+            actions,
+            rupee,
+            coding_ns: 0,
+            sensor_policy: self.sensor_policy,
+            skipped: 0,
+            awaiting: false,
+        })
+    }
+
+    /// Checks the feature map and the builder's settings; makes the thread pool asked for.
+    fn check_settings(&self) -> Result<Option<rayon::ThreadPool>> {
+        self.features.validate()?;
+        if !(self.ude_rate > 0.0 && self.ude_rate <= 1.0) {
+            return Err(Error::invalid(
+                "ude_rate",
+                format!("{} must lie in (0, 1]", self.ude_rate),
+            ));
+        }
+        match self.method {
+            TraceMethod::Direct { threshold } if !(threshold >= 0.0 && threshold.is_finite()) => {
+                return Err(Error::invalid(
+                    "trace method: threshold",
+                    format!("{threshold} must be finite and at least 0"),
+                ));
+            }
+            TraceMethod::Deferred { rebase_below }
+                if !(rebase_below > 0.0 && rebase_below < 1.0) =>
+            {
+                return Err(Error::invalid(
+                    "trace method: rebase_below",
+                    format!("{rebase_below} must lie strictly between 0 and 1"),
+                ));
+            }
+            _ => {}
+        }
+        if self.block_demons == Some(0) {
+            return Err(Error::invalid("block_demons", "must be at least 1"));
+        }
+        match self.threads {
+            None => Ok(None),
+            Some(0) => Err(Error::invalid("threads", "must be at least 1")),
+            Some(n) => rayon::ThreadPoolBuilder::new()
+                .num_threads(n)
+                .build()
+                .map(Some)
+                .map_err(|e| Error::invalid("threads", e.to_string())),
+        }
+    }
+
+    /// Checks the batched demons' f32 weights (twice for GTD(lambda)'s
+    /// secondary weights) fit in memory, before anything is allocated.
+    fn check_memory(&self) -> Result<()> {
+        let n = self.features.len() as u64;
+        let columns: u64 = self
+            .specs
+            .iter()
+            .map(|s| {
+                if s.answer.learner == Learner::Gtd {
+                    2
+                } else {
+                    1
+                }
+            })
+            .sum();
+        let need = n.checked_mul(columns).and_then(|w| w.checked_mul(4));
+        crate::system::weights_fit(need).map_err(|why| {
+            Error::invalid(
+                "horde",
+                format!(
+                    "{} batched demons over {n} features need {why}",
+                    self.specs.len()
+                ),
+            )
+        })
+    }
+}
+
+/// Below this many weight updates per step the horde runs on the calling
+/// thread: waking the pool costs more than it saves. On the nexting workload
+/// 1,000 demons (457k updates, 0.18 ms) ran faster on one thread of two, 2,000
+/// demons faster on both.
+const PARALLEL_MIN_WORK: usize = 1 << 19;
+
+impl Horde {
+    /// Starts a builder over the shared feature construction.
+    pub fn builder(features: impl FeatureMap + 'static) -> HordeBuilder {
+        HordeBuilder {
+            features: Box::new(features),
+            specs: Vec::new(),
+            custom: Vec::new(),
+            count: 0,
+            threads: None,
+            method: TraceMethod::default(),
+            block_demons: None,
+            ude_rate: 0.01,
+            rupee: Vec::new(),
+            sensor_policy: SensorPolicy::default(),
+        }
+    }
+}
+
+/// Sorts `specs` (the demons `ids`, in order) into groups of demons whose
+/// traces are identical, with weights over `features` columns in blocks of
+/// `block_len`; records each demon's slot and name.
+fn group(
+    specs: Vec<DemonSpec>,
+    ids: impl Iterator<Item = usize>,
+    method: TraceMethod,
+    features: usize,
+    block_len: usize,
+    slots: &mut [Slot],
+    names: &mut [String],
+) -> Vec<Group> {
+    let mut keys: Vec<GroupKey> = Vec::new();
+    let mut members: Vec<Vec<Member>> = Vec::new();
+    for (spec, id) in specs.into_iter().zip(ids) {
+        let key = GroupKey {
+            learner: spec.answer.learner,
+            gamma: spec.question.continuation.clone(),
+            lambda: spec.answer.lambda.clone(),
+            policy: spec.question.policy.clone(),
+            trace_step: (spec.answer.learner == Learner::TrueOnline)
+                .then_some(spec.answer.step_size),
+        };
+        let g = keys
+            .iter()
+            .position(|k| k.same_as(&key))
+            .unwrap_or_else(|| {
+                keys.push(key);
+                members.push(Vec::new());
+                keys.len() - 1
+            });
+        let k = members[g].len();
+        slots[id] = Slot::Batched {
+            group: g,
+            block: k / block_len,
+            slot: k % block_len,
+        };
+        names[id] = spec.name;
+        members[g].push(Member {
+            id,
+            cumulant: spec.question.cumulant,
+            terminal: spec.question.terminal,
+            step_size: spec.answer.step_size,
+            secondary_step_size: spec.answer.secondary_step_size,
+        });
+    }
+    keys.into_iter()
+        .zip(members)
+        .map(|(key, m)| Group::new(key, method, features, m, block_len))
+        .collect()
+}
+
+/// Checks the control demons agree on their actions and every target policy
+/// names one of them (or one of their actions); returns the actions (0 without control demons).
+fn check_targets(
+    groups: &[Group],
+    slots: &[Slot],
+    custom: &[(usize, Box<dyn Demon>)],
+) -> Result<usize> {
+    let actions = custom.iter().map(|(_, d)| d.actions()).max().unwrap_or(0);
+    if let Some((_, d)) = custom
+        .iter()
+        .find(|(_, d)| d.actions() != 0 && d.actions() != actions)
+    {
+        return Err(Error::invalid(
+            format!("control demon '{}'", d.name()),
+            format!("has {} actions where another has {actions}", d.actions()),
+        ));
+    }
+    for g in groups {
+        if let TargetPolicy::Fixed(a) = g.key.policy
+            && actions > 0
+            && a >= actions
+        {
+            return Err(Error::invalid(
+                "target policy",
+                format!("action {a} is not one of the control demons' {actions} actions"),
+            ));
+        }
+        if let Some(id) = g.key.policy.control_demon() {
+            let ok = matches!(slots.get(id), Some(Slot::Custom(k)) if custom[*k].1.actions() > 0);
+            if !ok {
+                return Err(Error::invalid(
+                    "target policy",
+                    format!("demon {id} is not a control demon of this horde"),
+                ));
+            }
+        }
+    }
+    Ok(actions)
+}
+
+/// A RUPEE monitor for demon `id`, which must be a batched demon with an accumulating trace.
+fn monitor(
+    id: DemonId,
+    params: RupeeParams,
+    groups: &[Group],
+    slots: &[Slot],
+    features: usize,
+) -> Result<Rupee> {
+    params.validate()?;
+    let what = || format!("rupee for demon {}", id.0);
+    let Some(&Slot::Batched { group, .. }) = slots.get(id.0) else {
+        return Err(Error::invalid(what(), "RUPEE monitors batched demons only"));
+    };
+    if !matches!(
+        groups[group].key.learner,
+        Learner::Td(Trace::Accumulating) | Learner::Gtd
+    ) {
+        return Err(Error::invalid(
+            what(),
+            "RUPEE monitors demons with accumulating traces (TD(lambda) or GTD(lambda))",
+        ));
+    }
+    Ok(Rupee::new(id.0, group, features, params))
+}

@@ -14,6 +14,7 @@ use std::path::{Path, PathBuf};
 use clap::error::{ContextKind, ContextValue, ErrorKind};
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 
+use crate::data::DemonSelection;
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::preset::Preset;
@@ -46,8 +47,10 @@ pub enum Command {
     Reproduce(ReproduceArgs),
     /// Measure this machine's learning-step time against demon count and pick loads.
     Calibrate(CalibrateArgs),
-    /// Learn a preset's demons on a seeded drifting sensor stream, with checkpoints.
+    /// Learn a preset's demons on a recorded sensor log (--data) or a seeded drifting stream, with checkpoints.
     Learn(LearnArgs),
+    /// Score recorded predictions against the ideal returns computed from the log.
+    Evaluate(EvaluateArgs),
     /// A long run of the nexting horde with periodic checkpoint round trips.
     Soak(SoakArgs),
 }
@@ -84,21 +87,116 @@ pub struct LearnArgs {
     /// Demons (default: the preset's own expansion).
     #[arg(long, visible_alias = "scale", allow_negative_numbers = true)]
     pub demons: Option<usize>,
-    /// Steps to learn (after those a loaded checkpoint already holds).
-    #[arg(long, default_value_t = 1000, allow_negative_numbers = true)]
-    pub steps: u64,
+    /// Steps to learn after those a loaded checkpoint holds (default 1000);
+    /// with --data, rows of the log to read (default: all that are left).
+    #[arg(long, allow_negative_numbers = true)]
+    pub steps: Option<u64>,
+    /// A recorded sensor log (CSV, a header row naming the sensors) as the horde's input.
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Write chosen demons' predictions here (CSV; needs --data).
+    #[arg(long)]
+    pub predictions: Option<PathBuf>,
+    /// The demons whose predictions to write: ids, id ranges a..b and name patterns (`*`, `?`), comma-separated (default: all).
+    #[arg(long)]
+    pub predict: Option<String>,
+    /// Write predictions on every K-th row of the log.
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
+    pub every: u64,
     /// Continue from this checkpoint.
     #[arg(long)]
     pub load: Option<PathBuf>,
     /// Save a checkpoint here at the end.
     #[arg(long)]
     pub save: Option<PathBuf>,
-    /// Seed of the sensor stream.
+    /// Seed of the drifting sensor stream (without --data).
     #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
     /// Threads of the horde's step.
     #[arg(long, allow_negative_numbers = true)]
     pub threads: Option<usize>,
+}
+
+impl LearnArgs {
+    /// The demons `--predict` selects among the preset's `count` demons (all without it).
+    pub fn predicted(&self, preset: &Preset, count: usize) -> Result<Vec<usize>> {
+        selected("--predict", self.predict.as_deref(), preset, count)
+    }
+}
+
+/// `horde evaluate`.
+#[derive(Debug, clap::Args)]
+pub struct EvaluateArgs {
+    /// The sensor log the predictions were made on.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// The demon preset the predictions were made with.
+    #[arg(long)]
+    pub demons_file: PathBuf,
+    /// Demons, as `horde learn --demons` had them (default: the preset's own expansion).
+    #[arg(long, visible_alias = "scale", allow_negative_numbers = true)]
+    pub demons: Option<usize>,
+    /// The predictions, as `horde learn --predictions` wrote them.
+    #[arg(long)]
+    pub predictions: PathBuf,
+    /// Write the two figures (SVG) into this directory (made if missing).
+    #[arg(long)]
+    pub figures: Option<PathBuf>,
+    /// The demons to trace in the predictions figure (at most 6): ids, ranges a..b, name patterns.
+    #[arg(long)]
+    pub show: Option<String>,
+    /// The log rows a..b (b excluded) of the predictions figure (default: the last 500 with returns).
+    #[arg(long)]
+    pub window: Option<String>,
+    /// One JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+}
+
+impl EvaluateArgs {
+    /// `--window` as a range of rows.
+    pub fn window(&self) -> Result<Option<std::ops::Range<u64>>> {
+        let Some(w) = &self.window else {
+            return Ok(None);
+        };
+        let parsed = w.split_once("..").and_then(|(a, b)| {
+            Some((a.trim().parse::<u64>().ok()?, b.trim().parse::<u64>().ok()?))
+        });
+        match parsed {
+            Some((a, b)) if a < b => Ok(Some(a..b)),
+            _ => Err(argument(
+                "--window",
+                format!("'{w}' is not a range of rows a..b with a < b"),
+            )),
+        }
+    }
+
+    /// `--show` as a selection.
+    pub fn show(&self) -> Result<Option<DemonSelection>> {
+        self.show
+            .as_deref()
+            .map(|s| {
+                s.parse()
+                    .map_err(|e: Error| argument("--show", e.to_string()))
+            })
+            .transpose()
+    }
+}
+
+/// The ids `selection` (all when `None`) picks among the preset's `count` demons.
+fn selected(
+    flag: &str,
+    selection: Option<&str>,
+    preset: &Preset,
+    count: usize,
+) -> Result<Vec<usize>> {
+    let Some(text) = selection else {
+        return Ok((0..count).collect());
+    };
+    let names: Vec<String> = preset.demons(count).into_iter().map(|d| d.name).collect();
+    text.parse::<DemonSelection>()
+        .and_then(|s| s.select(&names))
+        .map_err(|e| argument(flag, e.to_string()))
 }
 
 /// `horde reproduce`.
@@ -289,7 +387,7 @@ fn from_clap(e: &clap::Error, args: &[OsString]) -> Result<Parsed> {
     let text = e.render().to_string();
     let why = match e.kind() {
         ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand | ErrorKind::MissingSubcommand => {
-            "a command is required: bench, stop, impact, reproduce, calibrate, learn or soak (see --help)"
+            "a command is required: bench, stop, impact, reproduce, calibrate, learn, evaluate or soak (see --help)"
                 .to_string()
         }
         ErrorKind::InvalidUtf8 => "is not valid UTF-8".to_string(),
@@ -400,8 +498,55 @@ pub fn validate(command: &Command) -> Result<()> {
             if let Some(p) = &a.save {
                 writable_place("--save", p)?;
             }
+            match (&a.data, &a.predictions) {
+                (Some(d), _) => existing_file("--data", d)?,
+                (None, Some(_)) => {
+                    return Err(argument(
+                        "--predictions",
+                        "needs --data: predictions are written on a recorded log",
+                    ));
+                }
+                (None, None) => {}
+            }
             let demons = a.demons.unwrap_or(preset.len());
+            match &a.predictions {
+                Some(p) => {
+                    writable_place("--predictions", p)?;
+                    at_least_one("--every", a.every)?;
+                    a.predicted(&preset, demons)?;
+                }
+                None if a.predict.is_some() => {
+                    return Err(argument("--predict", "applies with --predictions only"));
+                }
+                None if a.every != 1 => {
+                    return Err(argument("--every", "applies with --predictions only"));
+                }
+                None => {}
+            }
             fits("--demons", preset.tile_coder().len(), demons, 1)
+        }
+        Command::Evaluate(a) => {
+            let preset = preset_arg("--demons-file", Some(&a.demons_file))?;
+            if let Some(n) = a.demons {
+                at_least_one("--demons", n as u64)?;
+            }
+            existing_file("--data", &a.data)?;
+            existing_file("--predictions", &a.predictions)?;
+            if let Some(d) = &a.figures
+                && d.exists()
+                && !d.is_dir()
+            {
+                return Err(argument(
+                    "--figures",
+                    format!("{} is not a directory", d.display()),
+                ));
+            }
+            a.window()?;
+            if a.show.is_some() {
+                let count = a.demons.unwrap_or(preset.len());
+                selected("--show", a.show.as_deref(), &preset, count)?;
+            }
+            Ok(())
         }
         Command::Soak(a) => {
             at_least_one("--steps", a.steps)?;

@@ -61,6 +61,17 @@ pub enum Error {
         /// What is wrong with it.
         why: String,
     },
+    /// A recorded data file (a sensor log, a predictions file) is malformed
+    /// or does not fit what reads it.
+    #[error("{}:{line}: {why}", path.display())]
+    Data {
+        /// The file.
+        path: PathBuf,
+        /// The line (1-based: the header is line 1; 0 when unknown).
+        line: u64,
+        /// What is wrong.
+        why: String,
+    },
     /// Reading or writing a file failed.
     #[error("{path}: {source}")]
     Io {

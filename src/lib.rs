@@ -42,7 +42,8 @@
 //! ## Features
 //!
 //! With `default-features = false` the crate is the core: features,
-//! questions, learners, the horde and its checkpoints, the clock, the
+//! questions, learners, the horde and its checkpoints, recorded sensor logs
+//! and the evaluation of predictions on them ([`data`]), the clock, the
 //! environments, control, schedules and the agent. `experiments` adds the
 //! paper's experiments with their reports and figures, `bench` and `soak`;
 //! `cli` (the default) adds the command line over them.
@@ -51,6 +52,7 @@ pub mod agent;
 pub mod checkpoint;
 pub mod clock;
 pub mod control;
+pub mod data;
 pub mod env;
 pub mod error;
 pub mod features;

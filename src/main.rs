@@ -3,9 +3,10 @@
 use std::process::ExitCode;
 
 use horde::bench::{self, BenchOptions};
-use horde::cli::{Command, LearnArgs, Parsed};
+use horde::cli::{Command, EvaluateArgs, LearnArgs, Parsed};
+use horde::data::{EvaluationOptions, LogColumns, PredictionReader, PredictionWriter, SensorLog};
 use horde::experiment::{self, ImpactOptions, ScheduleSummary, StopOptions};
-use horde::horde::TraceMethod;
+use horde::horde::{DemonId, TraceMethod};
 use horde::preset::Preset;
 
 /// Progress bars on stderr, drawn only when stderr is a terminal.
@@ -218,6 +219,7 @@ fn run(command: Command) -> horde::Result<()> {
             Ok(())
         }
         Command::Learn(a) => learn(&a),
+        Command::Evaluate(a) => evaluate(&a),
         Command::Soak(a) => {
             let mut opts = horde::soak::SoakOptions::new(a.steps, a.every);
             opts.demons = a.demons;
@@ -252,12 +254,13 @@ fn run(command: Command) -> horde::Result<()> {
     }
 }
 
-/// `horde learn`: the stream is a pure function of the seed and the step, so
-/// a run resumed from a checkpoint sees exactly what an uninterrupted run saw.
+/// `horde learn`: on a recorded log (`--data`), or on the drifting stream,
+/// a pure function of the seed and the step, so that a run resumed from a
+/// checkpoint sees exactly what an uninterrupted run saw.
 fn learn(a: &LearnArgs) -> horde::Result<()> {
     let preset = Preset::load(&a.demons_file)?;
     let count = a.demons.unwrap_or(preset.len());
-    let mut b = horde::Horde::builder(preset.tile_coder());
+    let mut b = horde::Horde::builder(preset.tile_coder()).sensor_policy(preset.sensor_policy);
     if let Some(t) = a.threads {
         b = b.threads(t);
     }
@@ -265,31 +268,137 @@ fn learn(a: &LearnArgs) -> horde::Result<()> {
         b.add(spec)?;
     }
     let mut h = b.build()?;
-    let mut stream = horde::workload::Drift::new(h.feature_map().sensors(), a.seed);
     if let Some(path) = &a.load {
         h.load_checkpoint(path)?;
-        stream.skip(h.steps());
-    } else {
-        h.start(stream.values())?;
     }
+    let before = h.steps();
     let t = std::time::Instant::now();
-    for _ in 0..a.steps {
-        h.step(stream.step(), false)?;
-    }
+    let done = match &a.data {
+        Some(path) => format!(
+            "{} rows of {}",
+            learn_log(a, &preset, count, &mut h, path)?,
+            path.display()
+        ),
+        None => {
+            let steps = a.steps.unwrap_or(1000);
+            let mut stream = horde::workload::Drift::new(h.feature_map().sensors(), a.seed);
+            if a.load.is_some() {
+                stream.skip(h.steps());
+            } else {
+                h.start(stream.values())?;
+            }
+            for _ in 0..steps {
+                h.step(stream.step(), false)?;
+            }
+            format!("{steps} now")
+        }
+    };
     let secs = t.elapsed().as_secs_f64();
     let p = h.predictions();
     let mean = p.iter().sum::<f64>() / p.len().max(1) as f64;
     println!(
-        "{} demons, {} steps in all ({} now, {:.0} steps/s); mean prediction {mean:.4}; {} non-finite",
+        "{} demons, {} steps in all ({done}, {:.0} steps/s); {} observations skipped; mean prediction {mean:.4}; {} non-finite",
         h.len(),
         h.steps(),
-        a.steps,
-        a.steps as f64 / secs.max(1e-9),
+        (h.steps() - before) as f64 / secs.max(1e-9),
+        h.skipped_observations(),
         h.nonfinite().len()
     );
     if let Some(path) = &a.save {
         h.save_checkpoint(path)?;
         println!("saved {}", path.display());
+    }
+    Ok(())
+}
+
+/// Feeds the log at `path` to `h`, writing predictions if asked, with a
+/// progress bar when stderr is a terminal; returns the rows taken in.
+fn learn_log(
+    a: &LearnArgs,
+    preset: &Preset,
+    count: usize,
+    h: &mut horde::Horde,
+    path: &std::path::Path,
+) -> horde::Result<u64> {
+    let mut log = SensorLog::open(path, &LogColumns::of(preset))?;
+    let mut writer = match &a.predictions {
+        Some(out) => {
+            let ids: Vec<DemonId> = a
+                .predicted(preset, count)?
+                .into_iter()
+                .map(DemonId)
+                .collect();
+            Some((
+                out,
+                PredictionWriter::create(out, h, &ids, a.every)?,
+                ids.len(),
+            ))
+        }
+        None => None,
+    };
+    let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
+        let bar = indicatif::ProgressBar::new(log.len_bytes().unwrap_or(0));
+        if let Ok(style) = indicatif::ProgressStyle::with_template(
+            "{msg} [{bar:40}] {bytes}/{total_bytes}, {elapsed} (eta {eta})",
+        ) {
+            bar.set_style(style);
+        }
+        bar.set_message(path.display().to_string());
+        bar
+    });
+    let taken = horde::data::learn_from_log(h, &mut log, a.steps, |h, row| {
+        if let Some((_, w, _)) = &mut writer {
+            w.record(row, h)?;
+        }
+        if let Some(bar) = &bar {
+            bar.set_position(row.bytes_read);
+        }
+        Ok(())
+    });
+    if let Some(bar) = bar {
+        bar.finish_and_clear();
+    }
+    let taken = taken?;
+    if let Some((out, w, demons)) = writer {
+        let written = w.rows();
+        w.finish()?;
+        println!(
+            "wrote the predictions of {demons} demons on {written} rows to {}",
+            out.display()
+        );
+    }
+    Ok(taken)
+}
+
+/// `horde evaluate`: streams the log and the predictions, prints the scores, draws the figures.
+fn evaluate(a: &EvaluateArgs) -> horde::Result<()> {
+    let preset = Preset::load(&a.demons_file)?;
+    let specs = preset.demons(a.demons.unwrap_or(preset.len()));
+    let mut log = SensorLog::open(&a.data, &LogColumns::of(&preset))?;
+    let mut predictions = PredictionReader::open(&a.predictions)?;
+    let options = EvaluationOptions {
+        show: a.show()?,
+        window: a.window()?,
+        ..EvaluationOptions::default()
+    };
+    let e = horde::data::evaluate(&specs, &mut log, &mut predictions, &options)?;
+    if a.json {
+        println!(
+            "{}",
+            serde_json::to_string(&e).expect("an evaluation serialises")
+        );
+    } else {
+        print!("{}", e.table());
+    }
+    if let Some(dir) = &a.figures {
+        std::fs::create_dir_all(dir).map_err(|source| horde::Error::Io {
+            path: dir.clone(),
+            source,
+        })?;
+        let [traces, error] = horde::experiment::figures::evaluation_figures(dir, &e)?;
+        if !a.json {
+            println!("wrote {} and {}", traces.display(), error.display());
+        }
     }
     Ok(())
 }

@@ -13,6 +13,7 @@
 //! name = "example"
 //! seed = 1
 //! sensors = ["angle", "velocity"]
+//! sensor_policy = "skip"      # NaN readings skip the step (default "reject")
 //!
 //! [features]
 //! tilings = 8
@@ -41,7 +42,7 @@ use toml::Spanned;
 
 use crate::error::{Error, Result};
 use crate::features::{Layout, TileCoder, TileCoderBuilder, TileGroup};
-use crate::horde::DemonSpec;
+use crate::horde::{DemonSpec, SensorPolicy};
 use crate::learn::{Answer, Learner, StepSize, Trace};
 use crate::question::{Cumulant, Question};
 
@@ -57,6 +58,11 @@ pub struct Preset {
     pub name: String,
     /// Sensor names (`sensor 0`, `sensor 1`, ... when the file gives a count).
     pub sensors: Vec<String>,
+    /// Whether the file names its sensors (rather than giving a count).
+    pub sensors_named: bool,
+    /// What the horde does with a NaN or infinite reading (`sensor_policy`,
+    /// `"reject"` by default or `"skip"`).
+    pub sensor_policy: SensorPolicy,
     coder: TileCoder,
     templates: Vec<Template>,
     seed: u64,
@@ -71,6 +77,8 @@ struct File {
     #[serde(default = "default_seed")]
     seed: u64,
     sensors: Spanned<Sensors>,
+    #[serde(default)]
+    sensor_policy: SensorPolicy,
     features: Spanned<Features>,
     demons: Vec<Spanned<Family>>,
 }
@@ -290,6 +298,8 @@ impl Preset {
         }
         Ok(Preset {
             name: parsed.name,
+            sensors_named: matches!(parsed.sensors.get_ref(), Sensors::Names(_)),
+            sensor_policy: parsed.sensor_policy,
             sensors,
             coder,
             templates,

@@ -1,6 +1,8 @@
 //! The reproduction's figures, written as SVG files: the key result (summed
 //! reward per learning-step load, per schedule), reaction time against load,
-//! and Experiment 2's failed stops and event times (the paper's Figure 6).
+//! and Experiment 2's failed stops and event times (the paper's Figure 6);
+//! and the two figures of `horde evaluate`: predictions against ideal
+//! returns, and the normalised error over time per timescale.
 //!
 //! Drawing uses `plotters` with its SVG backend only: text is written as SVG
 //! `<text>` elements and laid out by the viewer, so no font files are read.
@@ -22,6 +24,7 @@ use plotters::element::DashedPathElement;
 use plotters::prelude::*;
 use plotters::style::text_anchor::{HPos, Pos, VPos};
 
+use crate::data::{Evaluation, Trace};
 use crate::error::{Error, Result};
 
 /// One schedule's values per load group (e.g. one summed reward per trial at each load).
@@ -450,6 +453,172 @@ pub fn event_times(path: &Path, conditions: &[(String, Vec<f64>, Vec<f64>)]) -> 
     })
 }
 
+/// Writes [`prediction_traces`] and [`error_over_time`] of `evaluation` into
+/// `dir` as `predictions.svg` and `error.svg`; returns their paths.
+pub fn evaluation_figures(dir: &Path, evaluation: &Evaluation) -> Result<[std::path::PathBuf; 2]> {
+    let traces = dir.join("predictions.svg");
+    let error = dir.join("error.svg");
+    prediction_traces(&traces, &evaluation.traces)?;
+    let series: Vec<(String, Vec<(f64, f64)>)> = evaluation
+        .timescales
+        .iter()
+        .map(|t| {
+            let points = t
+                .over_time
+                .iter()
+                .enumerate()
+                .filter_map(|(b, v)| {
+                    let rows = evaluation.bin_rows(b);
+                    let middle = (rows.start + rows.end) as f64 / 2.0;
+                    v.map(|v| (middle, v))
+                })
+                .collect();
+            let rows = if t.horizon < 1.5 { "row" } else { "rows" };
+            (
+                format!("gamma {}, {:.0} {rows}", t.gamma, t.horizon),
+                points,
+            )
+        })
+        .collect();
+    error_over_time(&error, &series, evaluation.rows)?;
+    Ok([traces, error])
+}
+
+/// Each demon's prediction (coloured) and ideal return (grey) against the
+/// log's row over the trace's window, one panel per trace, stacked, titled
+/// with the demon's name; rows not predicted on and returns not scored
+/// (NaN) leave gaps. No trace: "no data".
+pub fn prediction_traces(path: &Path, traces: &[Trace]) -> Result<()> {
+    let entries = [
+        ("prediction".to_string(), Mark::Line(colour(0))),
+        (
+            "ideal return, computed from the log".to_string(),
+            Mark::Line(GUIDE),
+        ),
+    ];
+    let panels = traces.len().max(1);
+    let height = 110 + 210 * panels as u32;
+    write_svg(path, (960, height), |root| {
+        let top = header(root, "Predictions against the ideal returns", &entries)?;
+        let (_, body) = root.split_vertically(top);
+        if traces.is_empty() {
+            let mut chart = frame(&body, 8, 28, 58, 80).build_cartesian_2d(0.0..1.0, 0.0..1.0)?;
+            house_style(&mut chart.configure_mesh()).draw()?;
+            note(chart.plotting_area(), (0.5, 0.5), "no data", DESC)?;
+            return Ok(());
+        }
+        for (trace, area) in traces.iter().zip(body.split_evenly((panels, 1))) {
+            let (x_lo, x_hi) = (trace.window.start as f64, trace.window.end as f64 - 1.0);
+            let (x_lo, x_hi) = if x_lo < x_hi {
+                (x_lo, x_hi)
+            } else {
+                (x_lo, x_lo + 1.0)
+            };
+            let values = trace.predictions.iter().chain(&trace.returns);
+            let (lo, hi) = span(values.filter(|v| v.is_finite()).map(|&v| (v, v)));
+            let mut chart = frame(&area, 30, 28, 44, 80).build_cartesian_2d(x_lo..x_hi, lo..hi)?;
+            house_style(&mut chart.configure_mesh())
+                .x_label_formatter(&tick)
+                .y_label_formatter(&tick)
+                .x_desc("log row")
+                .draw()?;
+            let (px, py) = chart.backend_coord(&(x_lo, hi));
+            root.draw(&Text::new(
+                trace.name.clone(),
+                (px, py - 8),
+                font(LABEL).pos(Pos::new(HPos::Left, VPos::Bottom)),
+            ))?;
+            let plot = chart.plotting_area();
+            let window: Vec<u64> = trace.window.clone().collect();
+            let lines = [
+                (&window, &trace.returns, GUIDE),
+                (&trace.rows, &trace.predictions, colour(0)),
+            ];
+            for (rows, values, c) in lines {
+                for run in finite_runs(rows, values) {
+                    plot.draw(&PathElement::new(run, c.stroke_width(2)))?;
+                }
+            }
+        }
+        Ok(())
+    })
+}
+
+/// The points `(row, value)` of `values`, split where a value is not finite
+/// and where rows are further apart than the closest two (rows not predicted on).
+fn finite_runs(rows: &[u64], values: &[f64]) -> Vec<Vec<(f64, f64)>> {
+    let step = rows.windows(2).map(|w| w[1] - w[0]).min().unwrap_or(1);
+    let mut runs: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+    let mut previous: Option<u64> = None;
+    for (&r, &v) in rows.iter().zip(values) {
+        let gap = previous.is_some_and(|p| r - p > step);
+        previous = Some(r);
+        if (gap || !v.is_finite()) && runs.last().is_some_and(|run| !run.is_empty()) {
+            runs.push(Vec::new());
+        }
+        if v.is_finite()
+            && let Some(run) = runs.last_mut()
+        {
+            run.push((r as f64, v));
+        }
+    }
+    runs.retain(|r| !r.is_empty());
+    runs
+}
+
+/// The normalised RMSE of each timescale against the log's row, one line
+/// per series `(label, [(row, error)])`, over rows 0 to `rows`, with a
+/// dashed guide at 1 (predicting each demon's mean return).
+pub fn error_over_time(path: &Path, series: &[(String, Vec<(f64, f64)>)], rows: u64) -> Result<()> {
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let y_hi = series
+        .iter()
+        .flat_map(|(_, pts)| pts.iter().filter(finite))
+        .map(|p| p.1)
+        .fold(1.0, f64::max)
+        * 1.05;
+    let x_hi = (rows as f64).max(1.0);
+    let guide = "1: predicting the mean return";
+    let mut entries: Vec<(String, Mark)> = series
+        .iter()
+        .enumerate()
+        .map(|(i, (label, _))| (label.clone(), Mark::Line(colour(i))))
+        .collect();
+    entries.push((guide.to_string(), Mark::Dashed(GUIDE, 6)));
+    write_svg(path, (960, 600), |root| {
+        let top = header(
+            root,
+            "Normalised RMSE of each timescale over the log",
+            &entries,
+        )?;
+        let mut chart = frame(root, top, 28, 58, 80).build_cartesian_2d(0.0..x_hi, 0.0..y_hi)?;
+        house_style(&mut chart.configure_mesh())
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc("log row")
+            .y_desc("RMSE / sd of the ideal return")
+            .draw()?;
+        let area = chart.plotting_area();
+        area.draw(&DashedPathElement::new(
+            vec![(0.0, 1.0), (x_hi, 1.0)],
+            6,
+            4,
+            GUIDE.stroke_width(1),
+        ))?;
+        for (i, (_, pts)) in series.iter().enumerate() {
+            let pts: Vec<(f64, f64)> = pts.iter().filter(finite).copied().collect();
+            area.draw(&PathElement::new(pts, colour(i).stroke_width(2)))?;
+        }
+        if series
+            .iter()
+            .all(|(_, pts)| pts.iter().filter(finite).count() == 0)
+        {
+            note(area, (x_hi / 2.0, y_hi / 2.0), "no data", DESC)?;
+        }
+        Ok(())
+    })
+}
+
 // ---- drawing helpers ------------------------------------------------------
 
 type DrawResult = std::result::Result<(), Box<dyn StdError>>;
@@ -591,6 +760,8 @@ enum Mark {
     Solid(RGBColor),
     /// A line with a marker.
     LineMarker(RGBColor),
+    /// A plain line.
+    Line(RGBColor),
     /// A dashed line with the given dash length.
     Dashed(RGBColor, u32),
 }
@@ -672,6 +843,9 @@ fn draw_mark(root: &Root<'_>, mark: Mark, x: i32, y: i32) -> DrawResult {
         Mark::LineMarker(c) => {
             root.draw(&PathElement::new(vec![(x, y), (r, y)], c.stroke_width(2)))?;
             root.draw(&Circle::new((x + SWATCH / 2, y), 4, c.filled()))?;
+        }
+        Mark::Line(c) => {
+            root.draw(&PathElement::new(vec![(x, y), (r, y)], c.stroke_width(2)))?;
         }
         Mark::Dashed(c, dash) => {
             root.draw(&DashedPathElement::new(

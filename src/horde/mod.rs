@@ -394,6 +394,7 @@ impl HordeBuilder {
             coding_ns: 0,
             sensor_policy: self.sensor_policy,
             skipped: 0,
+            observations: 0,
             awaiting: false,
         })
     }
@@ -426,6 +427,8 @@ pub struct Horde {
     sensor_policy: SensorPolicy,
     /// Observations skipped for a non-finite reading.
     skipped: u64,
+    /// Observations taken in: started on, learned from or skipped.
+    observations: u64,
     /// A skipped observation broke the stream: the next finite one restarts it.
     awaiting: bool,
 }
@@ -484,6 +487,7 @@ pub(crate) struct HordeHead {
     started: bool,
     awaiting: bool,
     skipped: u64,
+    observations: u64,
     x: Vec<u32>,
     observation: Vec<f64>,
     rupee: Vec<Rupee>,
@@ -671,6 +675,13 @@ impl Horde {
         self.skipped
     }
 
+    /// Observations taken in by [`start`](Self::start) and the steps, whether
+    /// learned from, begun on or skipped; refused ones do not count. A
+    /// checkpoint keeps it, so a reader of a recorded stream knows where to resume.
+    pub fn observations(&self) -> u64 {
+        self.observations
+    }
+
     fn fingerprint(&self) -> Fingerprint {
         Fingerprint {
             features: self.stream.map.len(),
@@ -762,6 +773,7 @@ impl Horde {
             started: self.stream.started,
             awaiting: self.awaiting,
             skipped: self.skipped,
+            observations: self.observations,
             x: self.stream.x.clone(),
             observation: self.stream.observation.clone(),
             rupee: self.rupee.clone(),
@@ -910,6 +922,7 @@ impl Horde {
         self.steps = head.steps;
         self.awaiting = head.awaiting;
         self.skipped = head.skipped;
+        self.observations = head.observations;
         self.stream.started = head.started;
         self.stream.x = head.x;
         self.stream.recode_columns();
@@ -923,10 +936,11 @@ impl Horde {
     /// Under [`SensorPolicy::Skip`] an observation with a NaN or infinite
     /// reading is skipped, and the next finite one begins the episode.
     pub fn start(&mut self, observation: &[f64]) -> Result<()> {
-        if self.skip_nonfinite(observation)? {
-            return Ok(());
+        if !self.skip_nonfinite(observation)? {
+            self.restart(observation)?;
         }
-        self.restart(observation)
+        self.observations += 1;
+        Ok(())
     }
 
     /// Under [`SensorPolicy::Skip`], counts and skips an observation with a
@@ -1027,10 +1041,13 @@ impl Horde {
             self.stream.check_started()?;
         }
         if self.skip_nonfinite(observation)? {
+            self.observations += 1;
             return Ok(());
         }
         if self.awaiting {
-            return self.restart(observation);
+            self.restart(observation)?;
+            self.observations += 1;
+            return Ok(());
         }
         let coding = std::time::Instant::now();
         self.stream.next(observation)?;
@@ -1171,6 +1188,7 @@ impl Horde {
         self.stream.advance(observation);
         self.gather();
         self.steps += 1;
+        self.observations += 1;
         Ok(())
     }
 

@@ -1,0 +1,164 @@
+//! Recorded sensor logs as a horde's input, and what the horde learned there.
+//!
+//! A log is a CSV file whose header row names the sensors, one row per
+//! observation. [`SensorLog`] streams it row by row (never loading it whole)
+//! and [`learn_from_log`] feeds it to a horde, resuming where a checkpoint
+//! left off. [`PredictionWriter`] records chosen demons' predictions as they
+//! go; [`evaluate`] sets them against the ideal returns computed backwards
+//! from the log ([`ideal_returns`]) and scores each timescale.
+//!
+//! Cells are numbers as Rust reads them; an empty cell or `NA` is a missing
+//! reading, NaN, which the horde treats by its
+//! [`SensorPolicy`](crate::horde::SensorPolicy). Every malformed row is an
+//! [`Error::Data`] naming the file and the line.
+
+mod evaluate;
+mod log;
+mod predictions;
+
+pub use evaluate::{
+    DemonError, Evaluation, EvaluationOptions, MAX_MISSING_WEIGHT, SkippedDemon, TimescaleError,
+    Trace, evaluate, ideal_returns,
+};
+pub use log::{LogColumns, SensorLog};
+pub use predictions::{DemonSelection, PredictionReader, PredictionWriter};
+
+use std::path::Path;
+
+use crate::error::{Error, Result};
+use crate::horde::Horde;
+
+/// One log row a horde took in.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct RowTaken {
+    /// The row's index in the log (0 is the first row after the header).
+    pub row: u64,
+    /// Whether the horde predicted on this row's observation: false when it
+    /// skipped the row for a NaN or infinite reading.
+    pub predicted: bool,
+    /// Bytes of the log read so far ([`SensorLog::bytes_read`]), for progress.
+    pub bytes_read: u64,
+}
+
+/// Feeds the rows of `log` to `horde`, at most `limit` of them (all that are
+/// left when `None`), calling `after_row` after each.
+///
+/// The first [`Horde::observations`] rows are passed over, so a fresh horde
+/// starts on row 0 and one loaded from a checkpoint of an earlier pass
+/// resumes on the row after the last it took in; a log with fewer rows is an
+/// error. A row with a NaN or infinite reading under the default
+/// [`SensorPolicy::Reject`](crate::horde::SensorPolicy::Reject) is an error
+/// naming the line and the sensor. Returns the rows taken in.
+pub fn learn_from_log(
+    horde: &mut Horde,
+    log: &mut SensorLog,
+    limit: Option<u64>,
+    mut after_row: impl FnMut(&Horde, RowTaken) -> Result<()>,
+) -> Result<u64> {
+    let mut observation = Vec::with_capacity(log.sensors().len());
+    let resume = horde.observations();
+    while log.rows() < resume {
+        if !log.read(&mut observation)? {
+            return Err(log.error(format!(
+                "the horde has taken in {resume} observations but the log has only {} rows: \
+                 is this the log it learned from?",
+                log.rows()
+            )));
+        }
+    }
+    let mut taken = 0;
+    while limit.is_none_or(|n| taken < n) && log.read(&mut observation)? {
+        let skipped = horde.skipped_observations();
+        let stepped = if horde.observations() == 0 {
+            horde.start(&observation)
+        } else {
+            horde.step(&observation, false)
+        };
+        stepped.map_err(|e| match e {
+            Error::NonFiniteSensor { sensor, value } => log.error(format!(
+                "sensor '{}' reads {value}; under sensor_policy \"reject\" (the default) such a \
+                 row is refused: set sensor_policy = \"skip\" in the preset to skip it",
+                log.sensors()[sensor]
+            )),
+            other => other,
+        })?;
+        taken += 1;
+        let row = RowTaken {
+            row: log.rows() - 1,
+            predicted: horde.skipped_observations() == skipped,
+            bytes_read: log.bytes_read(),
+        };
+        after_row(horde, row)?;
+    }
+    Ok(taken)
+}
+
+/// A `csv` failure as the crate's error, naming the file and the line.
+fn csv_error(path: &Path, e: csv::Error) -> Error {
+    let line = e.position().map_or(0, csv::Position::line);
+    let text = e.to_string();
+    match e.into_kind() {
+        csv::ErrorKind::Io(source) => Error::Io {
+            path: path.to_path_buf(),
+            source,
+        },
+        csv::ErrorKind::UnequalLengths {
+            expected_len, len, ..
+        } => data_error(
+            path,
+            line,
+            format!("the row has {len} cells, the header {expected_len}"),
+        ),
+        csv::ErrorKind::Utf8 { err, .. } => data_error(
+            path,
+            line,
+            format!("cell {} is not valid UTF-8", err.field() + 1),
+        ),
+        _ => data_error(path, line, text),
+    }
+}
+
+fn data_error(path: &Path, line: u64, why: impl Into<String>) -> Error {
+    Error::Data {
+        path: path.to_path_buf(),
+        line,
+        why: why.into(),
+    }
+}
+
+/// The CSV dialect of logs and predictions: a header row, cells trimmed.
+fn csv_reader<R: std::io::Read>(reader: R) -> csv::Reader<R> {
+    csv::ReaderBuilder::new()
+        .has_headers(true)
+        .trim(csv::Trim::All)
+        .from_reader(reader)
+}
+
+/// One cell read as a number: `Some` of its value (NaN when the cell is
+/// empty or `NA`), `None` when it is text that is not a number.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Cell(Option<f64>);
+
+impl<'de> serde::Deserialize<'de> for Cell {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> std::result::Result<Self, D::Error> {
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Cell;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a number, an empty cell or NA")
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> std::result::Result<Cell, E> {
+                Ok(Cell(match s {
+                    "" | "NA" => Some(f64::NAN),
+                    _ => s.parse().ok(),
+                }))
+            }
+        }
+        d.deserialize_str(Visitor)
+    }
+}
+
+/// The cells of `record`, each read as a [`Cell`].
+fn cells(path: &Path, record: &csv::StringRecord) -> Result<Vec<Cell>> {
+    record.deserialize(None).map_err(|e| csv_error(path, e))
+}

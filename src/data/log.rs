@@ -43,6 +43,8 @@ pub struct SensorLog {
     columns: Vec<usize>,
     names: Vec<String>,
     rows: u64,
+    /// The line of the row read last (the header's before the first).
+    line: u64,
     len_bytes: Option<u64>,
 }
 
@@ -81,6 +83,7 @@ impl SensorLog {
             columns,
             names,
             rows: 0,
+            line: 1,
             len_bytes: None,
         })
     }
@@ -120,6 +123,7 @@ impl SensorLog {
         if !more {
             return Ok(false);
         }
+        self.line = self.record.position().map_or(self.line + 1, csv::Position::line);
         let row = cells(&self.path, &self.record)?;
         out.clear();
         for (k, &column) in self.columns.iter().enumerate() {
@@ -142,8 +146,7 @@ impl SensorLog {
     /// An [`Error::Data`] at the line of the row read last (the header's
     /// before the first row).
     pub fn error(&self, why: impl Into<String>) -> Error {
-        let line = self.record.position().map_or(1, csv::Position::line);
-        data_error(&self.path, line, why)
+        data_error(&self.path, self.line, why)
     }
 }
 

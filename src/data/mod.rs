@@ -107,7 +107,11 @@ fn csv_error(path: &Path, e: csv::Error) -> Error {
         } => data_error(
             path,
             line,
-            format!("the row has {len} cells, the header {expected_len}"),
+            format!(
+                "the row has {}, the header {}",
+                cells_count(len),
+                cells_count(expected_len)
+            ),
         ),
         csv::ErrorKind::Utf8 { err, .. } => data_error(
             path,
@@ -115,6 +119,15 @@ fn csv_error(path: &Path, e: csv::Error) -> Error {
             format!("cell {} is not valid UTF-8", err.field() + 1),
         ),
         _ => data_error(path, line, text),
+    }
+}
+
+/// "1 cell", "3 cells".
+fn cells_count(n: u64) -> String {
+    if n == 1 {
+        "1 cell".to_string()
+    } else {
+        format!("{n} cells")
     }
 }
 

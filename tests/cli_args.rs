@@ -12,15 +12,24 @@ use horde::cli::{Parsed, parse};
 mod common;
 use common::Lcg;
 
-const COMMANDS: [&str; 7] = [
+const COMMANDS: [&str; 8] = [
     "bench",
     "stop",
     "impact",
     "reproduce",
     "calibrate",
     "learn",
+    "evaluate",
     "soak",
 ];
+
+/// The options a command cannot run without.
+fn required(command: &str) -> &'static [&'static str] {
+    match command {
+        "evaluate" => &["--data", "--demons-file", "--predictions"],
+        _ => &[],
+    }
+}
 
 fn flags(command: &str) -> &'static [&'static str] {
     match command {
@@ -58,6 +67,20 @@ fn flags(command: &str) -> &'static [&'static str] {
             "--save",
             "--seed",
             "--threads",
+            "--data",
+            "--predictions",
+            "--predict",
+            "--every",
+        ],
+        "evaluate" => &[
+            "--data",
+            "--demons-file",
+            "--demons",
+            "--predictions",
+            "--figures",
+            "--show",
+            "--window",
+            "--json",
         ],
         _ => &[
             "--steps",
@@ -114,10 +137,15 @@ const NUMBERS: [&str; 26] = [
     " ",
 ];
 
-const WORDS: [&str; 22] = [
+const WORDS: [&str; 27] = [
     "demons/nexting.toml",
     "demons/arm.toml",
     "demons/missing.toml",
+    "demons/weather.toml",
+    "data/ewr_weather_2013.csv",
+    "temp*",
+    "0..5",
+    "3600..4100",
     "/nonexistent/dir/x.ckpt",
     "Cargo.toml",
     "src",
@@ -143,6 +171,12 @@ fn value(rng: &mut Lcg, flag: &str) -> String {
     let numeric = !matches!(
         flag,
         "--demons-file"
+            | "--data"
+            | "--predictions"
+            | "--predict"
+            | "--figures"
+            | "--show"
+            | "--window"
             | "--load"
             | "--save"
             | "--checkpoint"
@@ -231,8 +265,8 @@ fn vector(rng: &mut Lcg) -> Vec<OsString> {
 }
 
 /// Whether `arg` names something in the vector: a token, the flag of a
-/// `--flag=value` token, the option `--scale` is an alias of, or the missing
-/// or unknown subcommand.
+/// `--flag=value` token, the option `--scale` is an alias of, the missing
+/// or unknown subcommand, or an option the command requires that is missing.
 fn names_an_argument(arg: &str, v: &[OsString]) -> bool {
     let tokens: Vec<String> = v.iter().map(|t| t.to_string_lossy().into_owned()).collect();
     let has = |a: &str| {
@@ -247,6 +281,7 @@ fn names_an_argument(arg: &str, v: &[OsString]) -> bool {
             .is_some_and(|c| COMMANDS.contains(&c.as_str())),
         "''" => has(""),
         "--demons" => has("--demons") || has("--scale"),
+        a if tokens.get(1).is_some_and(|c| required(c).contains(&a)) => true,
         a => has(a),
     }
 }
@@ -320,6 +355,65 @@ fn every_out_of_range_value_is_refused_with_the_option_named() {
             "--checkpoint",
         ),
         (&["reproduce", "--out", ""], "--out"),
+        (&["learn", "--predictions", "x.csv"], "--predictions"),
+        (&["learn", "--predict", "0"], "--predict"),
+        (&["learn", "--data", "src"], "--data"),
+        (
+            &["learn", "--data", "Cargo.toml", "--predictions", "src"],
+            "--predictions",
+        ),
+        (
+            &[
+                "learn",
+                "--data",
+                "Cargo.toml",
+                "--predictions",
+                "x.csv",
+                "--predict",
+                "9999",
+            ],
+            "--predict",
+        ),
+        (
+            &[
+                "evaluate",
+                "--data",
+                "Cargo.toml",
+                "--demons-file",
+                "demons/weather.toml",
+                "--predictions",
+                "src",
+            ],
+            "--predictions",
+        ),
+        (
+            &[
+                "evaluate",
+                "--data",
+                "Cargo.toml",
+                "--demons-file",
+                "demons/weather.toml",
+                "--predictions",
+                "Cargo.toml",
+                "--figures",
+                "Cargo.toml",
+            ],
+            "--figures",
+        ),
+        (
+            &[
+                "evaluate",
+                "--data",
+                "Cargo.toml",
+                "--demons-file",
+                "demons/weather.toml",
+                "--predictions",
+                "Cargo.toml",
+                "--show",
+                "x,,y",
+            ],
+            "--show",
+        ),
     ];
     for (args, flag) in cases {
         let mut v = vec!["horde"];
@@ -340,6 +434,32 @@ fn every_out_of_range_value_is_refused_with_the_option_named() {
         &["learn", "--demons", "50", "--steps", "0"],
         &["soak", "--steps", "10", "--every", "5", "--threads", "1"],
         &["calibrate", "--targets", "0,5"],
+        &[
+            "learn",
+            "--demons-file",
+            "demons/weather.toml",
+            "--data",
+            "data/ewr_weather_2013.csv",
+            "--predictions",
+            "target/cli-args-test.csv",
+            "--predict",
+            "temp*,0..5",
+            "--every",
+            "3",
+        ],
+        &[
+            "evaluate",
+            "--demons-file",
+            "demons/weather.toml",
+            "--data",
+            "data/ewr_weather_2013.csv",
+            "--predictions",
+            "data/ewr_weather_2013.csv",
+            "--show",
+            "0",
+            "--window",
+            "0..10",
+        ],
     ] {
         let mut v = vec!["horde"];
         v.extend_from_slice(args);

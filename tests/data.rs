@@ -153,7 +153,10 @@ fn a_demon_on_a_constant_cumulant_converges_to_c_over_one_minus_gamma() {
     })
     .unwrap();
     assert_eq!(taken, rows as u64);
-    assert_eq!((h.observations(), h.steps()), (rows as u64, rows as u64 - 1));
+    assert_eq!(
+        (h.observations(), h.steps()),
+        (rows as u64, rows as u64 - 1)
+    );
     for (k, w) in worst.iter().enumerate() {
         assert!(w[9] < 1e-4, "demon {k}: {w:?}");
         assert!(w[9] < w[0] * 1e-3, "demon {k}: {w:?}");

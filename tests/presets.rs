@@ -205,3 +205,31 @@ fn a_preset_too_large_to_expand_is_refused_instead_of_exhausting_memory() {
     ));
     assert!(e.contains("sensors") && e.contains("more than"), "{e}");
 }
+
+#[test]
+fn the_weather_preset_reads_its_log_by_name_and_skips_missing_readings() {
+    let p = Preset::load("demons/weather.toml").unwrap();
+    assert!(p.sensors_named);
+    assert_eq!(p.sensor_policy, horde::horde::SensorPolicy::Skip);
+    assert_eq!(p.len(), 91);
+    let header = std::fs::read_to_string("data/ewr_weather_2013.csv").unwrap();
+    let header: Vec<&str> = header.lines().next().unwrap().split(',').collect();
+    assert!(p.sensors.iter().all(|s| header.contains(&s.as_str())));
+    // Counted sensors are read by position, and the policy defaults to reject.
+    let counted = Preset::load("demons/nexting.toml").unwrap();
+    assert!(!counted.sensors_named);
+    assert_eq!(counted.sensor_policy, horde::horde::SensorPolicy::Reject);
+}
+
+#[test]
+fn an_unknown_sensor_policy_is_refused_with_its_line() {
+    let text = GOOD.replace(
+        "sensors = [\"angle\", \"velocity\"]",
+        "sensors = [\"angle\", \"velocity\"]\nsensor_policy = \"impute\"",
+    );
+    let e = error_of(&text);
+    assert!(
+        e.contains("demons/test.toml:4") && e.contains("impute"),
+        "{e}"
+    );
+}

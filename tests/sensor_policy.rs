@@ -196,3 +196,27 @@ fn a_checkpoint_keeps_the_skip_count_and_a_pending_restart() {
     assert_eq!(resumed.steps(), 2, "the restart after the skip was kept");
     assert!(bits(&h) == bits(&resumed));
 }
+
+#[test]
+fn observations_count_what_the_horde_took_in_and_a_checkpoint_keeps_the_count() {
+    let s = stream();
+    let mut h = horde(SensorPolicy::Skip);
+    assert_eq!(h.observations(), 0);
+    h.start(&s[0].0).unwrap();
+    let mut taken = 1;
+    for (o, action, terminal) in &s[1..300] {
+        h.step_after(*action, o, *terminal).unwrap();
+        taken += 1;
+        assert_eq!(h.observations(), taken);
+    }
+    assert!(h.skipped_observations() > 0 && h.steps() < taken - 1);
+    // A refused step (the wrong number of readings) is not taken in.
+    assert!(h.step_after(s[0].1, &[0.5], false).is_err());
+    assert_eq!(h.observations(), taken);
+    let path = std::env::temp_dir().join(format!("horde-observations-{}.ckpt", std::process::id()));
+    h.save_checkpoint(&path).unwrap();
+    let mut loaded = horde(SensorPolicy::Skip);
+    loaded.load_checkpoint(&path).unwrap();
+    assert_eq!(loaded.observations(), taken);
+    let _ = std::fs::remove_file(&path);
+}

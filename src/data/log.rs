@@ -123,7 +123,10 @@ impl SensorLog {
         if !more {
             return Ok(false);
         }
-        self.line = self.record.position().map_or(self.line + 1, csv::Position::line);
+        self.line = self
+            .record
+            .position()
+            .map_or(self.line + 1, csv::Position::line);
         let row = cells(&self.path, &self.record)?;
         out.clear();
         for (k, &column) in self.columns.iter().enumerate() {

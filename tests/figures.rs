@@ -3,9 +3,11 @@
 
 use std::path::PathBuf;
 
+use horde::data::Trace;
 use horde::error::Error;
 use horde::experiment::figures::{
-    BoxStats, Series, event_times, failed_stops, reaction_vs_load, reward_boxplots,
+    BoxStats, Series, error_over_time, event_times, failed_stops, prediction_traces,
+    reaction_vs_load, reward_boxplots,
 };
 
 /// A fresh directory under the system's temporary directory.
@@ -284,6 +286,8 @@ fn unwritable_paths_are_errors() {
     io(reaction_vs_load(&missing, &[]));
     io(failed_stops(&missing, &[("control".to_string(), 1)]));
     io(event_times(&missing, &[]));
+    io(prediction_traces(&missing, &[]));
+    io(error_over_time(&missing, &[], 10));
     assert!(!missing.exists());
 }
 
@@ -302,4 +306,106 @@ fn box_stats_use_tukey_whiskers() {
         (one.low, one.q1, one.median, one.q3, one.high),
         (7.0, 7.0, 7.0, 7.0, 7.0)
     );
+}
+
+/// Polylines drawn in `colour` (`#RRGGBB`), legend swatches included.
+fn polylines(svg: &str, colour: &str) -> usize {
+    svg.split("<polyline")
+        .skip(1)
+        .filter(|p| p.contains(&format!("stroke=\"{colour}\"")))
+        .count()
+}
+
+#[test]
+fn prediction_traces_have_a_panel_per_demon_and_break_at_gaps() {
+    let dir = temp_dir("traces");
+    let window = 100..160u64;
+    let returns = |shift: f64| -> Vec<f64> {
+        window
+            .clone()
+            .map(|r| {
+                if r >= 150 {
+                    f64::NAN
+                } else {
+                    (r as f64 * 0.1 + shift).sin()
+                }
+            })
+            .collect()
+    };
+    // Predicted on every row but 120..125 (skipped for a missing reading).
+    let rows: Vec<u64> = window.clone().filter(|r| !(120..125).contains(r)).collect();
+    let traces = vec![
+        Trace {
+            id: 0,
+            name: "temp at gamma 0".to_string(),
+            gamma: 0.0,
+            predictions: rows.iter().map(|&r| (r as f64 * 0.1).cos()).collect(),
+            rows: rows.clone(),
+            window: window.clone(),
+            returns: returns(0.0),
+        },
+        Trace {
+            id: 5,
+            name: "temp at gamma 0.9875".to_string(),
+            gamma: 0.9875,
+            predictions: rows.iter().map(|_| f64::NAN).collect(),
+            rows,
+            window: window.clone(),
+            returns: returns(1.0),
+        },
+    ];
+    let path = dir.join("predictions.svg");
+    prediction_traces(&path, &traces).unwrap();
+    let svg = read_svg(&path);
+    assert_texts(
+        &svg,
+        &[
+            "Predictions against the ideal returns",
+            "prediction",
+            "ideal return, computed from the log",
+            "temp at gamma 0",
+            "temp at gamma 0.9875",
+            "log row",
+        ],
+    );
+    // The legend, then the first demon's predictions in two runs around the
+    // skipped rows; the second's are all NaN. Each return ends at row 150.
+    assert_eq!(polylines(&svg, "#0072B2"), 1 + 2);
+    assert_eq!(polylines(&svg, "#5A5A5A"), 1 + 2);
+
+    let path = dir.join("none.svg");
+    prediction_traces(&path, &[]).unwrap();
+    assert_texts(&read_svg(&path), &["no data"]);
+}
+
+#[test]
+fn error_over_time_has_a_line_per_timescale_and_the_mean_guide() {
+    let dir = temp_dir("error");
+    let series = vec![
+        (
+            "gamma 0, 1 row".to_string(),
+            vec![(5.0, 0.8), (15.0, 0.5), (25.0, 0.4)],
+        ),
+        (
+            "gamma 0.9, 10 rows".to_string(),
+            vec![(5.0, 2.5), (15.0, f64::NAN), (25.0, 0.9)],
+        ),
+    ];
+    let path = dir.join("error.svg");
+    error_over_time(&path, &series, 30).unwrap();
+    let svg = read_svg(&path);
+    assert_texts(
+        &svg,
+        &[
+            "Normalised RMSE of each timescale over the log",
+            "gamma 0, 1 row",
+            "gamma 0.9, 10 rows",
+            "1: predicting the mean return",
+            "RMSE / sd of the ideal return",
+            "log row",
+        ],
+    );
+    let path = dir.join("none.svg");
+    error_over_time(&path, &[("gamma 0".to_string(), vec![(1.0, f64::NAN)])], 0).unwrap();
+    assert_texts(&read_svg(&path), &["no data", "gamma 0"]);
 }

@@ -238,7 +238,7 @@ fn the_evaluation_matches_a_brute_force_sum_over_the_log() {
     let mut reader = PredictionReader::open(&pred_path).unwrap();
     let mut values = Vec::new();
     while let Some(row) = reader.read(&mut values).unwrap() {
-        assert_eq!(row % 3, 0);
+        assert!(row.is_multiple_of(3));
         assert!(
             rows[row as usize].iter().all(|v| v.is_finite()),
             "row {row} was skipped"

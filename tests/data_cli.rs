@@ -131,7 +131,7 @@ fn chosen_demons_every_k_rows_and_the_evaluation_of_them() {
     assert!(header.contains(",42: rain at gamma 0,"), "{header}");
     assert!(text.lines().skip(1).all(|l| {
         let row: u64 = l.split(',').next().unwrap().parse().unwrap();
-        row % 5 == 0 && l.split(',').count() == 15
+        row.is_multiple_of(5) && l.split(',').count() == 15
     }));
 
     let figures = d.join("figures");

@@ -17,8 +17,8 @@ mod log;
 mod predictions;
 
 pub use evaluate::{
-    DemonError, Evaluation, EvaluationOptions, MAX_MISSING_WEIGHT, SkippedDemon, TimescaleError,
-    Trace, evaluate, ideal_returns,
+    BINS, DEFAULT_WINDOW, DemonError, Evaluation, EvaluationOptions, MAX_MISSING_WEIGHT,
+    MAX_TRACES, SkippedDemon, TimescaleError, Trace, evaluate, ideal_returns,
 };
 pub use log::{LogColumns, SensorLog};
 pub use predictions::{DemonSelection, PredictionReader, PredictionWriter};

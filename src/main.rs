@@ -339,7 +339,7 @@ fn learn_log(
     let bar = std::io::IsTerminal::is_terminal(&std::io::stderr()).then(|| {
         let bar = indicatif::ProgressBar::new(log.len_bytes().unwrap_or(0));
         if let Ok(style) = indicatif::ProgressStyle::with_template(
-            "{msg} [{bar:40}] {bytes}/{total_bytes}, {elapsed} (eta {eta})",
+            "{msg} [{wide_bar}] {bytes}/{total_bytes} (eta {eta})",
         ) {
             bar.set_style(style);
         }

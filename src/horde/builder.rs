@@ -149,6 +149,7 @@ impl HordeBuilder {
             coding_ns: 0,
             sensor_policy: self.sensor_policy,
             skipped: 0,
+            observations: 0,
             awaiting: false,
         })
     }

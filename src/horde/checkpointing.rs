@@ -57,6 +57,7 @@ pub(crate) struct HordeHead {
     started: bool,
     awaiting: bool,
     skipped: u64,
+    observations: u64,
     x: Vec<u32>,
     observation: Vec<f64>,
     rupee: Vec<Rupee>,
@@ -157,6 +158,7 @@ impl Horde {
             started: self.stream.started,
             awaiting: self.awaiting,
             skipped: self.skipped,
+            observations: self.observations,
             x: self.stream.x.clone(),
             observation: self.stream.observation.clone(),
             rupee: self.rupee.clone(),
@@ -308,6 +310,7 @@ impl Horde {
         self.steps = head.steps;
         self.awaiting = head.awaiting;
         self.skipped = head.skipped;
+        self.observations = head.observations;
         self.stream.started = head.started;
         self.stream.x = head.x;
         self.stream.recode_columns();

@@ -141,6 +141,8 @@ pub struct Horde {
     sensor_policy: SensorPolicy,
     /// Observations skipped for a non-finite reading.
     skipped: u64,
+    /// Observations taken in: started on, learned from or skipped.
+    observations: u64,
     /// A skipped observation broke the stream: the next finite one restarts it.
     awaiting: bool,
 }
@@ -320,5 +322,12 @@ impl Horde {
     /// Observations skipped for a NaN or infinite reading ([`SensorPolicy::Skip`]).
     pub fn skipped_observations(&self) -> u64 {
         self.skipped
+    }
+
+    /// Observations taken in by [`start`](Self::start) and the steps, whether
+    /// learned from, begun on or skipped; refused ones do not count. A
+    /// checkpoint keeps it, so a reader of a recorded stream knows where to resume.
+    pub fn observations(&self) -> u64 {
+        self.observations
     }
 }

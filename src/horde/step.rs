@@ -10,10 +10,11 @@ impl Horde {
     /// Under [`SensorPolicy::Skip`] an observation with a NaN or infinite
     /// reading is skipped, and the next finite one begins the episode.
     pub fn start(&mut self, observation: &[f64]) -> Result<()> {
-        if self.skip_nonfinite(observation)? {
-            return Ok(());
+        if !self.skip_nonfinite(observation)? {
+            self.restart(observation)?;
         }
-        self.restart(observation)
+        self.observations += 1;
+        Ok(())
     }
 
     /// Under [`SensorPolicy::Skip`], counts and skips an observation with a
@@ -114,10 +115,13 @@ impl Horde {
             self.stream.check_started()?;
         }
         if self.skip_nonfinite(observation)? {
+            self.observations += 1;
             return Ok(());
         }
         if self.awaiting {
-            return self.restart(observation);
+            self.restart(observation)?;
+            self.observations += 1;
+            return Ok(());
         }
         let coding = std::time::Instant::now();
         self.stream.next(observation)?;
@@ -138,6 +142,7 @@ impl Horde {
         self.stream.advance(observation);
         self.gather();
         self.steps += 1;
+        self.observations += 1;
         Ok(())
     }
 

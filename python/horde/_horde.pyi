@@ -414,6 +414,10 @@ class Horde:
     def active(self) -> NDArray[np.uint32]:
         """The active features of the latest observation, sorted, as uint32."""
     @property
+    def busy(self) -> bool:
+        """Whether another thread is using the horde at this instant (a step, a
+        checkpoint): a read now would wait for it. Never waits itself."""
+    @property
     def sensors(self) -> int:
         """Sensor readings an observation has."""
     @property

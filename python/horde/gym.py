@@ -42,6 +42,10 @@ from numpy.typing import NDArray
 from horde._horde import SyncStopTask, WallClockTask
 
 __all__ = [
+    "LEFT",
+    "MOVE",
+    "STOP",
+    "UP",
     "EmergencyStopEnv",
     "HallwayWorldEnv",
     "ImpactPreventionEnv",
@@ -50,6 +54,11 @@ __all__ = [
 
 #: Observations are float64 arrays; `Any` matches the dtype parameter of `spaces.Box`.
 Observation = NDArray[Any]
+
+#: The arm tasks' actions: stop, and keep moving.
+STOP, MOVE = 0, 1
+#: Hallway World's actions: move up, and move left.
+UP, LEFT = 0, 1
 
 #: Bounds are widened by this much where a reading is a product of clock
 #: time and speed, which rounds to the nanosecond.

@@ -35,6 +35,10 @@ pub fn float_vector<'py>(
         return Err(PyTypeError::new_err(format!(
             "{what} is a string; expected a 1-D array of real numbers (float64)"
         )));
+    } else if value.is_none() {
+        return Err(PyTypeError::new_err(format!(
+            "{what} is None; expected a 1-D array of real numbers (float64)"
+        )));
     }
     let numpy = py.import("numpy")?;
     let converted = numpy
@@ -49,8 +53,8 @@ pub fn float_vector<'py>(
         .map_err(|_| PyTypeError::new_err(format!("{what} did not convert to a NumPy array")))?;
     if array.ndim() != 1 {
         return Err(PyValueError::new_err(format!(
-            "{what} must be one-dimensional, not of shape {:?}",
-            array.shape()
+            "{what} must be one-dimensional, not of shape {}",
+            array.getattr("shape")?
         )));
     }
     Ok(array.cast_into::<PyArray1<f64>>()?)

@@ -726,6 +726,13 @@ impl Horde {
         Ok(PyArray1::from_vec(py, x))
     }
 
+    /// Whether another thread is using the horde at this instant (a step, a
+    /// checkpoint): a read now would wait for it. Never waits itself.
+    #[getter]
+    fn busy(&self) -> bool {
+        matches!(self.core.try_lock(), Err(TryLockError::WouldBlock))
+    }
+
     /// Sensor readings an observation has.
     #[getter]
     fn sensors(&self) -> usize {

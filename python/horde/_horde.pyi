@@ -6,16 +6,17 @@ from typing import Any, Literal, final
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from typing_extensions import TypeAlias
 
 __all__ = [
     "ARM_PRESET",
+    "NEXTING_PRESET",
     "CheckpointError",
     "ControlDemon",
     "Cumulant",
     "Demon",
     "Diagnostics",
     "Horde",
-    "NEXTING_PRESET",
     "OneHot",
     "Policy",
     "PresetError",
@@ -175,7 +176,7 @@ class Policy:
         """Epsilon-greedy in the action values of the control demon at index ``control``."""
     def __eq__(self, value: object, /) -> bool: ...
 
-_Learner = Literal["td", "td_replacing", "true_online", "gtd", "autostep"]
+_Learner: TypeAlias = Literal["td", "td_replacing", "true_online", "gtd", "autostep"]
 
 @final
 class Demon:
@@ -285,8 +286,8 @@ class Diagnostics:
     def rupee(self) -> float | None:
         """RUPEE, if the demon is monitored; else None."""
 
-_SensorPolicy = Literal["reject", "skip"]
-_TraceMethod = Literal["auto", "deferred", "direct"]
+_SensorPolicy: TypeAlias = Literal["reject", "skip"]
+_TraceMethod: TypeAlias = Literal["auto", "deferred", "direct"]
 
 @final
 class Horde:
@@ -441,7 +442,7 @@ class Horde:
         """Nanoseconds the latest step spent checking and coding the observation."""
     def __len__(self) -> int: ...
 
-_Task = Literal["emergency_stop", "impact_prevention", "hallway"]
+_Task: TypeAlias = Literal["emergency_stop", "impact_prevention", "hallway"]
 
 @final
 class WallClockTask:

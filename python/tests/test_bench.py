@@ -26,6 +26,6 @@ def test_prints_one_json_line_with_both_rates() -> None:
 def test_refuses_bad_arguments() -> None:
     done = subprocess.run(
         [sys.executable, "-m", "horde.bench", "--steps", "0"],
-        capture_output=True, text=True, timeout=60,
+        capture_output=True, text=True, timeout=60, check=False,
     )
     assert done.returncode == 2 and "--steps" in done.stderr

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import horde
 from conftest import actions, every_kind_horde, stream
 from test_horde import PRESET, run_off_policy
+
+import horde
 
 
 def test_round_trip_continues_bit_for_bit(tmp_path: Path) -> None:

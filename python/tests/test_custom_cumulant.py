@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import stream, two_sensor_coder
 
 import horde
-from conftest import stream, two_sensor_coder
 
 c = horde.Cumulant
 

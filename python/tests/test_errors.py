@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import horde
 from conftest import every_kind_horde, stream, two_sensor_coder
 from test_horde import PRESET
+
+import horde
 
 c = horde.Cumulant
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import actions, every_kind_horde, two_sensor_coder
 
 import horde
-from conftest import actions, every_kind_horde, stream, two_sensor_coder
 
 
 def run_off_policy(h: horde.Horde, rows: np.ndarray, taken: np.ndarray) -> list[np.ndarray]:

@@ -20,7 +20,8 @@ Schedules (``--schedules``, reactive by default):
 
 Reports, per schedule, what ``horde stop`` reports: the median learning step,
 the reaction time (onset to the stop's arrival: median and 90th percentile),
-split at the first observation of the emergency, and the failed stops.
+split at the first observation of the emergency, the summed reward of the
+last 10 episodes (mean over trials), and the failed stops.
 
     python examples/reactive_stop.py --demons 100000 --episodes 20
 """
@@ -258,7 +259,7 @@ def main() -> None:
     print(f"emergency stop on the wall clock, {len(load)} demons ({load.features} features), "
           f"{args.trials} trial(s) of {args.episodes} episodes")
     print(f"{'schedule':<11} {'learning step':>13} {'reaction median':>15} {'p90':>10} "
-          f"{'onset to observation':>20} {'observation to action':>21} {'failed stops':>12}")
+          f"{'onset to observation':>20} {'observation to action':>21} {'last10 reward':>13} {'failed stops':>12}")
 
     def ms(us: float) -> str:
         return f"{us / 1e3:.3f} ms"
@@ -266,7 +267,7 @@ def main() -> None:
     for s in summaries:
         print(f"{s['schedule']:<11} {ms(s['learning_step_us_median']):>13} {ms(s['reaction_us_median']):>15} "
               f"{ms(s['reaction_us_p90']):>10} {ms(s['onset_to_observe_us_median']):>20} "
-              f"{ms(s['observe_to_act_us_median']):>21} {s['failed_stops']:>12}")
+              f"{ms(s['observe_to_act_us_median']):>21} {s['last10_reward_mean']:>13.0f} {s['failed_stops']:>12}")
 
 
 if __name__ == "__main__":

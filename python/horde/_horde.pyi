@@ -216,7 +216,7 @@ class Demon:
     def gamma(self) -> float:
         """Its continuation."""
     @property
-    def lambda_(self) -> float | None:
+    def lambda_(self) -> float:
         """Its trace decay."""
     @property
     def step_size(self) -> float:

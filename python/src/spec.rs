@@ -313,6 +313,7 @@ pub struct Demon {
     pub name: String,
     pub cumulant: CumulantKind,
     pub gamma: f64,
+    pub lambda: f64,
     pub answer: Answer,
     pub policy: PolicyKind,
     pub terminal: CumulantKind,
@@ -362,6 +363,7 @@ impl Demon {
             name,
             cumulant: cumulant.kind,
             gamma,
+            lambda: lambda_,
             answer,
             policy: policy.map_or(PolicyKind::OnPolicy, |p| p.kind),
             terminal: self::terminal(terminal)?,
@@ -390,8 +392,8 @@ impl Demon {
 
     /// Its trace decay.
     #[getter]
-    fn lambda_(&self) -> Option<f64> {
-        self.answer.lambda.constant()
+    fn lambda_(&self) -> f64 {
+        self.lambda
     }
 
     /// Its step size alpha (before division by the active features when `per_active`).
@@ -426,7 +428,7 @@ impl Demon {
             self.name,
             self.cumulant.repr(),
             self.gamma,
-            self.answer.lambda.constant().unwrap_or(f64::NAN),
+            self.lambda,
             alpha(self.answer.step_size),
             learner_name(self.answer.learner)
         )

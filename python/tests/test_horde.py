@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import doctest
+
 import numpy as np
 import pytest
 from conftest import actions, every_kind_horde, two_sensor_coder
@@ -221,3 +223,8 @@ def test_tile_coder_and_one_hot() -> None:
     flag = horde.OneHot(0, 2, 5)
     assert flag.active([1.0, 0, 0, 0, 0]).tolist() == [1]
     assert (flag.features, flag.sensors) == (2, 5)
+
+
+def test_the_package_docstring_example_runs() -> None:
+    failures, tried = doctest.testmod(horde)
+    assert tried > 0 and failures == 0

@@ -8,7 +8,7 @@
 //! nothing shared but the read-only plan.
 //!
 //! Both trace methods produce the same numbers as the per-demon reference
-//! up to rounding (`tests/horde_matches_reference.rs`, `tests/core`).
+//! up to rounding (`tests/core/horde_matches_reference.rs`, `tests/core`).
 
 use super::block::Block;
 use super::trace::{Advance, EpochTrace, Plan, Shared, Signals, TraceMethod, TraceRule};

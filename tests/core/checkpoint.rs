@@ -6,8 +6,6 @@ use std::path::PathBuf;
 use horde::workload::{self, Sensors};
 use horde::{DemonId, DemonSpec, Horde};
 
-mod common;
-
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("horde-checkpoint-{name}-{}", std::process::id()));
     std::fs::create_dir_all(&d).unwrap();
@@ -147,7 +145,7 @@ fn a_failed_write_keeps_the_previous_checkpoint() {
 
 #[test]
 fn a_horde_with_every_kind_of_demon_resumes_bit_identically() {
-    use common::kinds::*;
+    use crate::common::kinds::*;
     let d = dir("every-kind");
     let (mid, end) = (d.join("mid.ckpt"), d.join("end.ckpt"));
     let s = stream(11, 400);
@@ -192,7 +190,7 @@ fn a_horde_with_every_kind_of_demon_resumes_bit_identically() {
 
 #[test]
 fn a_demon_that_cannot_save_makes_the_save_fail_by_name_and_writes_nothing() {
-    use common::kinds::*;
+    use crate::common::kinds::*;
     let d = dir("forgetful");
     let path = d.join("h.ckpt");
     std::fs::write(&path, b"the previous checkpoint").unwrap();
@@ -214,7 +212,7 @@ fn a_demon_that_cannot_save_makes_the_save_fail_by_name_and_writes_nothing() {
 
 #[test]
 fn checkpoints_of_another_shape_or_other_demon_kinds_are_refused_and_leave_the_horde_untouched() {
-    use common::kinds::*;
+    use crate::common::kinds::*;
     use horde::horde::{Demon, PlainDemon, Transition};
     use horde::learn::{Answer, Learner, StepSize};
     use horde::question::{Cumulant, Question};

@@ -20,8 +20,7 @@ use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::{Cumulant, Question};
 use horde::{DemonId, DemonSpec, Horde, ReferenceHorde};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 /// Nonterminal states 1..=N; 0 and N + 1 are the terminal states.
 const N: usize = 19;

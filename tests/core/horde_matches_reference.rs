@@ -11,8 +11,7 @@ use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonSpec, Horde, ReferenceHorde};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const SENSORS: usize = 3;
 

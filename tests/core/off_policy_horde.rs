@@ -6,8 +6,7 @@ use horde::learn::{Answer, Learner, StepSize, Target};
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonSpec, Horde, ReferenceHorde};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 /// A chain of states 0..N; right from N-1 reaches the goal N (reward 1, terminal);
 /// left from 0 stays. Observations carry the state index.

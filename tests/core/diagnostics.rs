@@ -11,8 +11,7 @@ use horde::learn::{Answer, StepSize};
 use horde::question::{Cumulant, Question};
 use horde::{DemonId, DemonSpec, Horde};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const STATES: usize = 5;
 

@@ -15,8 +15,7 @@ use horde::env::{
     SyncEmergencyStop, SyncEmergencyStopParams, SyncEnv, UP, WALL,
 };
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 fn stop_env(seed: u64) -> (EmergencyStop<ManualClock>, ManualClock) {
     let clock = ManualClock::new();

@@ -21,8 +21,7 @@ use horde::learn::{Answer, StepSize};
 use horde::question::{Cumulant, Question};
 use horde::{DemonSpec, Horde};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const STATES: usize = 6;
 const FEATURES: usize = 3;

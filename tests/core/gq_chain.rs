@@ -10,8 +10,7 @@
 
 use horde::learn::{GqLambda, OffPolicySignals, Target, greedy_action, state_action_features};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const STATES: usize = 6;
 const ACTIONS: usize = 2;

@@ -5,13 +5,12 @@ use horde::horde::SensorPolicy;
 use horde::question::ActionTaken;
 use horde::{DemonId, Error, Horde};
 
-mod common;
-use common::Lcg;
-use common::kinds::bits;
+use crate::common::Lcg;
+use crate::common::kinds::bits;
 
-/// Every kind of demon (`common::kinds`), with `policy`.
+/// Every kind of demon (`crate::common::kinds`), with `policy`.
 fn horde(policy: SensorPolicy) -> Horde {
-    common::kinds::every_kind_with(common::kinds::average("average"), policy)
+    crate::common::kinds::every_kind_with(crate::common::kinds::average("average"), policy)
 }
 
 /// A stream with NaN and infinite readings: alone, in runs, and right

@@ -12,8 +12,7 @@
 
 use horde::learn::{AutostepLms, AutostepParams, AutostepTd};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const SCALES: [f64; 3] = [1.0, 1000.0, 30.0];
 const W_STAR: [f64; 3] = [1.5, -0.002, 0.05];

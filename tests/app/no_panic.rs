@@ -9,8 +9,7 @@ use horde::Horde;
 use horde::preset::Preset;
 use horde::workload;
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 fn mutate(rng: &mut Lcg, text: &str) -> String {
     let mut chars: Vec<char> = text.chars().collect();
@@ -89,7 +88,7 @@ fn mutate_sealed(rng: &mut Lcg, bytes: &[u8], path: &std::path::Path, i: usize) 
 
 #[test]
 fn mutated_checkpoints_of_every_demon_kind_and_of_agents_never_panic() {
-    use common::kinds::{average, every_kind, stream};
+    use crate::common::kinds::{average, every_kind, stream};
     let dir = std::env::temp_dir().join(format!("horde-no-panic-kinds-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let good = dir.join("kinds.ckpt");

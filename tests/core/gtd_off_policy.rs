@@ -13,8 +13,7 @@ use faer::Mat;
 use faer::linalg::solvers::Solve;
 use horde::learn::{GtdLambda, OffPolicySignals, TdLambda, Trace, TransitionSignals};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const STATES: usize = 6;
 const ACTIONS: usize = 2;

@@ -2,8 +2,7 @@
 
 use horde::features::{FeatureMap, TileCoder, TileCoderBuilder, TileGroup};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 /// Active indices of `coder` for `observation`, in a fresh buffer.
 fn active(coder: &TileCoder, observation: &[f64]) -> Vec<u32> {

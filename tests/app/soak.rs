@@ -71,7 +71,7 @@ fn a_soak_refuses_zero_steps_demons_threads_or_interval_by_name() {
 /// about 20 minutes (18 on the project's 2-core machine):
 ///
 /// ```sh
-/// cargo test --release --test soak -- --ignored --nocapture
+/// cargo test --release --test app soak:: -- --ignored --nocapture
 /// # or, with the same figures printed by the binary:
 /// cargo run --release -- soak --steps 1000000 --threads 1
 /// ```

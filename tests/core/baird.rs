@@ -21,8 +21,7 @@
 use faer::{Mat, Side};
 use horde::learn::{GtdLambda, OffPolicySignals, OffPolicyTd, Tdc};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const STATES: usize = 7;
 const WEIGHTS: usize = 8;

@@ -9,8 +9,7 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use horde::Error;
 use horde::cli::{Parsed, parse};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const COMMANDS: [&str; 8] = [
     "bench",

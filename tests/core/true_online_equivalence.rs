@@ -32,8 +32,7 @@ use horde::learn::{Answer, Learner, StepSize, TdLambda, Trace, TransitionSignals
 use horde::question::{Cumulant, Question, StateValue};
 use horde::{DemonSpec, Horde};
 
-mod common;
-use common::Lcg;
+use crate::common::Lcg;
 
 const FEATURES: usize = 8;
 const STATES: usize = 12;

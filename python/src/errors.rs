@@ -1,7 +1,7 @@
 //! `horde::Error` as Python exceptions, each with the core's message.
 //!
 //! Bad values (a gamma outside [0, 1], an observation of the wrong length, a
-//! NaN reading under the reject policy) are `ValueError`; a call out of order
+//! NaN reading under the reject policy, a malformed recorded log) are `ValueError`; a call out of order
 //! (a step before `start`) is `RuntimeError`; a malformed preset is
 //! `PresetError` and a refused checkpoint `CheckpointError`, both subclasses
 //! of `ValueError`; a file that cannot be read or written is `OSError` (its
@@ -33,7 +33,8 @@ pub fn raise(error: horde::Error) -> PyErr {
         Error::Invalid { .. }
         | Error::Argument { .. }
         | Error::ObservationLength { .. }
-        | Error::NonFiniteSensor { .. } => PyValueError::new_err(message),
+        | Error::NonFiniteSensor { .. }
+        | Error::Data { .. } => PyValueError::new_err(message),
         Error::Order(_) => PyRuntimeError::new_err(message),
         Error::Preset { .. } => PresetError::new_err(message),
         Error::Checkpoint { .. } => CheckpointError::new_err(message),

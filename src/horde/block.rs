@@ -13,7 +13,7 @@ use super::group::GroupView;
 pub(crate) use super::group::Member;
 use super::gtd::Gtd;
 use super::kernels;
-use super::trace::{EPOCHS, EpochTrace, Folds, slot};
+use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
 
@@ -47,8 +47,38 @@ pub(crate) struct Block {
     pub acc: Vec<f64>,
     pub a32: Vec<f32>,
     pub b32: Vec<f32>,
-    /// Lanes a kernel could not store a finite weight for this step (see `kernels`).
+    /// Lanes a kernel could not store a weight for this step (see `kernels`).
     pub bad: Vec<u32>,
+    /// A bound on the magnitude of every stored weight (W or U, and H): a
+    /// write is checked only when its changes could carry one past the limit.
+    pub w_max: f64,
+    /// A bound on the magnitude of the live rows R' (deferred groups).
+    pub r_max: f64,
+    /// A demon froze since the block last looked.
+    pub froze: bool,
+}
+
+/// The bound below which a write need not be checked: the limit, less room
+/// for the rounding of the f32 arithmetic.
+const UNCHECKED_BELOW: f64 = kernels::WEIGHT_LIMIT as f64 * (1.0 - 1.0 / (1u64 << 20) as f64);
+
+/// `bad`, for the kernels to check a write whose changes are at most
+/// `change` in magnitude, if that could carry a weight past the bound
+/// `w_max`; otherwise None (the plain write), with the bound raised by `change`.
+pub(crate) fn checked<'a>(
+    w_max: &mut f64,
+    bad: &'a mut [u32],
+    change: f64,
+) -> Option<&'a mut [u32]> {
+    let next = *w_max + change;
+    if next <= UNCHECKED_BELOW {
+        *w_max = next;
+        None
+    } else {
+        // Checked writes keep every weight within the limit.
+        *w_max = kernels::WEIGHT_LIMIT as f64;
+        Some(bad)
+    }
 }
 
 /// Everything a block reads during a step.
@@ -93,6 +123,9 @@ impl Block {
             a32: vec![0.0; len],
             b32: vec![0.0; len],
             bad: vec![0; len],
+            w_max: 0.0,
+            r_max: 0.0,
+            froze: false,
         };
         for m in members {
             block.ids.push(m.id);
@@ -195,9 +228,8 @@ impl Block {
         step: u64,
         update: [f64; N],
     ) -> Option<[f64; N]> {
-        let finite = update
-            .iter()
-            .all(|&c| c.is_finite() && (c as f32).is_finite());
+        // One test for all: a NaN or a value beyond f32 makes the sum so.
+        let finite = (update.iter().map(|c| c.abs()).sum::<f64>() as f32).is_finite();
         if !finite {
             self.freeze(i, step);
         }
@@ -206,11 +238,17 @@ impl Block {
 
     /// Freezes demon `i` from `step` on (if it is not frozen already).
     fn freeze(&mut self, i: usize, step: u64) {
-        self.nonfinite[i].get_or_insert(step);
+        if self.nonfinite[i].is_none() {
+            self.nonfinite[i] = Some(step);
+            self.froze = true;
+        }
     }
 
-    /// Freezes every demon a kernel could not store a finite weight for.
+    /// Freezes every demon a kernel could not store a weight for.
     pub(crate) fn freeze_bad(&mut self, step: u64) {
+        if self.w_max < UNCHECKED_BELOW {
+            return; // no write was checked since the bound was measured: nothing is marked
+        }
         for i in 0..self.len {
             if self.bad[i] != 0 {
                 self.bad[i] = 0;
@@ -236,13 +274,17 @@ impl Block {
 
     /// U_j += a_j S over `cols`, in f64, then S = 0.
     pub(crate) fn fold(&mut self, cols: &[u32], a: &[f64]) {
-        kernels::fold(&mut self.w, self.len, cols, a, &self.s, &mut self.bad);
+        let change = max_abs(a) * max_abs(&self.s);
+        let bad = checked(&mut self.w_max, &mut self.bad, change);
+        kernels::fold(&mut self.w, self.len, cols, a, &self.s, bad);
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
 
     /// U_j += c_j R'_k over columns of closed epochs (deferred groups).
     pub(crate) fn catch_up(&mut self, f: &Folds) {
         if !f.cols.is_empty() {
+            let change = f.coef_max * self.r_max;
+            let bad = checked(&mut self.w_max, &mut self.bad, change);
             kernels::fold_rows(
                 &mut self.w,
                 self.len,
@@ -250,7 +292,7 @@ impl Block {
                 &f.coef,
                 &f.slots,
                 &self.r,
-                &mut self.bad,
+                bad,
             );
         }
     }
@@ -262,12 +304,15 @@ impl Block {
         let Some((&(last, _), older)) = ring.split_last() else {
             return;
         };
+        let mut r_max = max_abs(&self.s);
         for &(k, pi) in older {
             let r = &mut self.r[k as usize * len..][..len];
             for (r, &s) in r.iter_mut().zip(&self.s) {
                 *r += pi * s;
             }
+            r_max = r_max.max(max_abs(r));
         }
+        self.r_max = r_max;
         self.r[last as usize * len..][..len].copy_from_slice(&self.s);
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
@@ -287,6 +332,8 @@ impl Block {
         }
         self.sum_columns(input.x_next);
         let dutch = view.learner == Learner::TrueOnline;
+        // The largest |A_i|, |B_i| and |S_i| (all finite here), for the write's bound.
+        let (mut a_max, mut b_max, mut s_max) = (0.0f64, 0.0f64, 0.0f64);
         for i in 0..self.len {
             let v_next = self.acc[i] + plan.x_hat * self.s[i];
             let delta = self.td_error(i, v_next, view.sig.gamma, input);
@@ -313,22 +360,21 @@ impl Block {
             self.v_old[i] = v_next;
             self.a32[i] = a as f32;
             self.b32[i] = b as f32;
+            a_max = a_max.max(a.abs());
+            b_max = b_max.max(b.abs());
+            s_max = s_max.max(self.s[i].abs());
         }
         if deferred && !plan.fold {
             // Pass 2 moves S into U on the trace's changed columns.
             for (a, &s) in self.a32.iter_mut().zip(&self.s) {
                 *a = s as f32;
             }
+            a_max = s_max;
         }
+        let change = plan.a_max * a_max + plan.b_max * b_max;
+        let bad = checked(&mut self.w_max, &mut self.bad, change);
         if plan.b.is_empty() {
-            kernels::axpy(
-                &mut self.w,
-                self.len,
-                &plan.cols,
-                &plan.a,
-                &self.a32,
-                &mut self.bad,
-            );
+            kernels::axpy(&mut self.w, self.len, &plan.cols, &plan.a, &self.a32, bad);
         } else {
             kernels::axpy2(
                 &mut self.w,
@@ -336,22 +382,25 @@ impl Block {
                 &plan.cols,
                 (&plan.a, &self.a32),
                 (&plan.b, &self.b32),
-                &mut self.bad,
+                bad,
             );
         }
         if plan.fold {
+            let change = plan.fold_max * s_max;
+            let bad = checked(&mut self.w_max, &mut self.bad, change);
             kernels::fold(
                 &mut self.w,
                 self.len,
                 &plan.fold_cols,
                 &plan.fold_a,
                 &self.s,
-                &mut self.bad,
+                bad,
             );
             self.close_epoch(&plan.close);
         }
         self.freeze_bad(input.step);
-        if let Some(epochs) = view.epochs {
+        if let Some(epochs) = view.epochs.filter(|_| self.froze) {
+            self.froze = false;
             for i in 0..self.len {
                 if self.nonfinite[i] == Some(input.step) {
                     self.materialize(i, epochs);
@@ -390,11 +439,20 @@ impl Block {
             // The kernels' rule: a weight beyond the limit keeps its last value.
             if moved.abs() <= kernels::WEIGHT_LIMIT {
                 *u = moved;
+                self.w_max = self.w_max.max(f64::from(moved.abs()));
             }
         }
         self.s[i] = 0.0;
         for r in self.r.chunks_exact_mut(len) {
             r[i] = 0.0;
         }
+    }
+}
+
+impl Block {
+    /// Sets the bounds from the weights and rows as they are (after a load).
+    pub(crate) fn measure_bounds(&mut self) {
+        self.w_max = max_abs(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs(&g.h)));
+        self.r_max = max_abs(&self.r);
     }
 }

@@ -1,10 +1,11 @@
 //! GTD(lambda) in a block: the secondary weights H, which only GTD groups
 //! keep, and their step (Maei 2011).
 
-use super::block::{Block, Member, StepInput};
+use super::block::{Block, Member, StepInput, checked};
 use super::columns::Columns;
 use super::group::GroupView;
 use super::kernels;
+use super::trace::max_abs;
 use crate::learn::StepSize;
 
 /// A GTD(lambda) block's secondary weights and the buffers of its step.
@@ -77,10 +78,35 @@ impl Block {
             gtd.h_trace[i] = c as f32;
             gtd.h_now[i] = d as f32;
         }
-        let bad = &mut self.bad;
-        kernels::axpy(&mut self.w, len, &plan.cols, &plan.a, &self.a32, bad);
-        kernels::add(&mut self.w, len, input.x_next, &gtd.w_next, bad);
-        kernels::axpy(&mut gtd.h, len, &plan.cols, &plan.a, &gtd.h_trace, bad);
+        // One bound covers W and H: the larger of the two arrays' changes.
+        let trace = plan.a_max;
+        let change = (trace * max_abs(&self.a32) + max_abs(&gtd.w_next))
+            .max(trace * max_abs(&gtd.h_trace) + max_abs(&gtd.h_now));
+        let mut bad = checked(&mut self.w_max, &mut self.bad, change);
+        let a32 = &self.a32;
+        kernels::axpy(
+            &mut self.w,
+            len,
+            &plan.cols,
+            &plan.a,
+            a32,
+            bad.as_deref_mut(),
+        );
+        kernels::add(
+            &mut self.w,
+            len,
+            input.x_next,
+            &gtd.w_next,
+            bad.as_deref_mut(),
+        );
+        kernels::axpy(
+            &mut gtd.h,
+            len,
+            &plan.cols,
+            &plan.a,
+            &gtd.h_trace,
+            bad.as_deref_mut(),
+        );
         kernels::add(&mut gtd.h, len, input.x, &gtd.h_now, bad);
         self.gtd = Some(gtd);
         self.freeze_bad(input.step);

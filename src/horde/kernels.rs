@@ -8,10 +8,12 @@
 //! except for FMA contraction, which the AVX2 path does not enable for the
 //! f32 axpys: `mul_add` is never called, so both paths round alike.
 //!
-//! Every kernel that writes weights checks the f32 value it is about to store:
-//! a value that is NaN or beyond [`WEIGHT_LIMIT`] (an overflow, or an update
-//! that was already NaN or infinite) is not stored, the weight keeps its last
-//! value, and the demon's lane is marked in `bad` so that the block freezes it.
+//! Every kernel that writes weights can check the f32 value it is about to
+//! store: given a `bad` buffer, a value that is NaN or beyond [`WEIGHT_LIMIT`]
+//! (an overflow, or an update that was already NaN or infinite) is not
+//! stored, the weight keeps its last value, and the demon's lane is marked in
+//! `bad` so that the block freezes it. A block asks for the check only when
+//! its bound on its weights' magnitude says a write could leave the range.
 
 /// Adds columns in f32 partial sums of this many, then into f64.
 const CHUNK: usize = 16;
@@ -23,13 +25,57 @@ const AHEAD: usize = 2;
 /// f32 partial sums of the predictions (`CHUNK` columns each) stay finite.
 pub(crate) const WEIGHT_LIMIT: f32 = f32::MAX / CHUNK as f32;
 
-/// Stores `new` over `*c` if it is within [`WEIGHT_LIMIT`]; otherwise (NaN,
-/// infinite or too large) keeps `*c` and marks the lane.
+/// Whether a weight may be stored: within [`WEIGHT_LIMIT`], and not NaN.
 #[inline(always)]
-fn store(c: &mut f32, new: f32, bad: &mut u32) {
-    let ok = new.abs() <= WEIGHT_LIMIT;
-    *c = if ok { new } else { *c };
-    *bad |= u32::from(!ok);
+fn storable(x: f32) -> bool {
+    x.abs() <= WEIGHT_LIMIT
+}
+
+/// Writes `new(w, lane)` over every weight w of a column, lane by lane.
+///
+/// Unchecked (`bad` None), it is the plain update. Checked, a value that is
+/// not [`storable`] is not stored (the weight keeps its value) and the lanes
+/// whose update is not storable from what they now hold are marked in
+/// `bad`: those that kept their value (the update is recomputed exactly),
+/// and any lane the same update would carry out of range next (frozen a
+/// step early, never with a value out of range). The common checked case
+/// costs a compare and a blend per weight and a flag per column.
+#[inline(always)]
+fn update_column<T>(
+    col: &mut [f32],
+    lanes: impl Iterator<Item = T> + Clone,
+    bad: Option<&mut [u32]>,
+    new: impl Fn(f32, T) -> f32,
+) {
+    let Some(bad) = bad else {
+        col.iter_mut().zip(lanes).for_each(|(c, x)| *c = new(*c, x));
+        return;
+    };
+    let mut kept = 0u32;
+    for (c, x) in col.iter_mut().zip(lanes.clone()) {
+        let v = new(*c, x);
+        let ok = storable(v);
+        *c = if ok { v } else { *c };
+        kept |= u32::from(!ok);
+    }
+    if kept != 0 {
+        mark(col, lanes, bad, new);
+    }
+}
+
+#[cold]
+#[inline(never)]
+fn mark<T>(
+    col: &[f32],
+    lanes: impl Iterator<Item = T>,
+    bad: &mut [u32],
+    new: impl Fn(f32, T) -> f32,
+) {
+    for ((&c, x), b) in col.iter().zip(lanes).zip(bad.iter_mut()) {
+        if !storable(new(c, x)) {
+            *b = 1;
+        }
+    }
 }
 
 /// Asks for column `j`'s cache lines ahead of use: the columns of a step are
@@ -103,22 +149,25 @@ fn sum_weighted_impl(
 }
 
 #[inline(always)]
-fn add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32], bad: &mut [u32]) {
+fn add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32], mut bad: Option<&mut [u32]>) {
     for &j in cols {
         let col = &mut w[j as usize * len..][..len];
-        for ((c, &v), b) in col.iter_mut().zip(va).zip(bad.iter_mut()) {
-            store(c, *c + v, b);
-        }
+        update_column(col, va.iter(), bad.as_deref_mut(), |c, &v| c + v);
     }
 }
 
 #[inline(always)]
-fn axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32], bad: &mut [u32]) {
+fn axpy_impl(
+    w: &mut [f32],
+    len: usize,
+    cols: &[u32],
+    a: &[f32],
+    va: &[f32],
+    mut bad: Option<&mut [u32]>,
+) {
     for (&j, &aj) in cols.iter().zip(a) {
         let col = &mut w[j as usize * len..][..len];
-        for ((c, &v), b) in col.iter_mut().zip(va).zip(bad.iter_mut()) {
-            store(c, *c + aj * v, b);
-        }
+        update_column(col, va.iter(), bad.as_deref_mut(), |c, &v| c + aj * v);
     }
 }
 
@@ -129,26 +178,34 @@ fn axpy2_impl(
     cols: &[u32],
     (a, va): (&[f32], &[f32]),
     (b, vb): (&[f32], &[f32]),
-    bad: &mut [u32],
+    mut bad: Option<&mut [u32]>,
 ) {
     for ((&j, &aj), &bj) in cols.iter().zip(a).zip(b) {
         let col = &mut w[j as usize * len..][..len];
-        for (((c, &x), &y), flag) in col.iter_mut().zip(va).zip(vb).zip(bad.iter_mut()) {
-            store(c, *c + aj * x + bj * y, flag);
-        }
+        let lanes = va.iter().zip(vb);
+        update_column(col, lanes, bad.as_deref_mut(), |c, (&x, &y)| {
+            c + aj * x + bj * y
+        });
     }
 }
 
 #[inline(always)]
-fn fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64], bad: &mut [u32]) {
+fn fold_impl(
+    w: &mut [f32],
+    len: usize,
+    cols: &[u32],
+    a: &[f64],
+    s: &[f64],
+    mut bad: Option<&mut [u32]>,
+) {
     for (k, (&j, &aj)) in cols.iter().zip(a).enumerate() {
         if let Some(&next) = cols.get(k + AHEAD) {
             prefetch_column(w, len, next);
         }
         let col = &mut w[j as usize * len..][..len];
-        for ((c, &v), b) in col.iter_mut().zip(s).zip(bad.iter_mut()) {
-            store(c, (f64::from(*c) + aj * v) as f32, b);
-        }
+        update_column(col, s.iter(), bad.as_deref_mut(), |c, &v| {
+            (f64::from(c) + aj * v) as f32
+        });
     }
 }
 
@@ -160,7 +217,7 @@ fn fold_rows_impl(
     a: &[f64],
     rows: &[u32],
     r: &[f64],
-    bad: &mut [u32],
+    mut bad: Option<&mut [u32]>,
 ) {
     for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
         if let Some(&next) = cols.get(k + AHEAD) {
@@ -168,9 +225,9 @@ fn fold_rows_impl(
         }
         let col = &mut w[j as usize * len..][..len];
         let r = &r[row as usize * len..][..len];
-        for ((c, &v), b) in col.iter_mut().zip(r).zip(bad.iter_mut()) {
-            store(c, (f64::from(*c) + aj * v) as f32, b);
-        }
+        update_column(col, r.iter(), bad.as_deref_mut(), |c, &v| {
+            (f64::from(c) + aj * v) as f32
+        });
     }
 }
 
@@ -205,21 +262,21 @@ dispatch!(
 );
 dispatch!(
     /// Column j += va for every j in cols.
-    add => add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32], bad: &mut [u32])
+    add => add_impl(w: &mut [f32], len: usize, cols: &[u32], va: &[f32], bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// Column cols[k] += a[k] * va.
-    axpy => axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32], bad: &mut [u32])
+    axpy => axpy_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f32], va: &[f32], bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// Column cols[k] += a[k] * va + b[k] * vb.
-    axpy2 => axpy2_impl(w: &mut [f32], len: usize, cols: &[u32], a: (&[f32], &[f32]), b: (&[f32], &[f32]), bad: &mut [u32])
+    axpy2 => axpy2_impl(w: &mut [f32], len: usize, cols: &[u32], a: (&[f32], &[f32]), b: (&[f32], &[f32]), bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// Column cols[k] += a[k] * s, computed in f64 and rounded once.
-    fold => fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64], bad: &mut [u32])
+    fold => fold_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], s: &[f64], bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// Column cols[k] += a[k] * row rows[k] of `r` (rows of `len`), in f64, rounded once.
-    fold_rows => fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], bad: &mut [u32])
+    fold_rows => fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], bad: Option<&mut [u32]>)
 );

@@ -199,6 +199,7 @@ impl Group {
                 Some(g) => r.read_floats(&mut g.h)?,
                 None => r.read_floats(&mut [])?,
             }
+            b.measure_bounds();
         }
         Ok(())
     }

@@ -90,9 +90,7 @@ impl EpochTrace {
         }
         let c = self.coef[ju];
         if c != 0.0 {
-            out.cols.push(j);
-            out.coef.push(c);
-            out.slots.push(slot(k));
+            out.push(j, c, slot(k));
             self.coef[ju] = c * self.pi(k);
         }
         self.epoch[ju] = self.cur;
@@ -114,8 +112,7 @@ impl EpochTrace {
         for j in 0..self.coef.len() {
             self.catch_up(j as u32, &mut old);
             if self.coef[j] != 0.0 {
-                open.cols.push(j as u32);
-                open.coef.push(self.coef[j]);
+                open.push(j as u32, self.coef[j], 0);
             }
         }
         self.coef.iter_mut().for_each(|c| *c = 0.0);
@@ -152,6 +149,8 @@ pub(crate) struct Folds {
     pub cols: Vec<u32>,
     pub coef: Vec<f64>,
     pub slots: Vec<u32>,
+    /// The largest |coef| (a bound for the blocks' checks).
+    pub coef_max: f64,
 }
 
 impl Folds {
@@ -159,6 +158,19 @@ impl Folds {
         self.cols.clear();
         self.coef.clear();
         self.slots.clear();
+        self.coef_max = 0.0;
+    }
+
+    /// Adds column j with coefficient c on row `slot`.
+    pub fn push(&mut self, j: u32, c: f64, slot: u32) {
+        self.cols.push(j);
+        self.coef.push(c);
+        self.slots.push(slot);
+        self.coef_max = if c.is_nan() {
+            f64::INFINITY
+        } else {
+            self.coef_max.max(c.abs())
+        };
     }
 }
 

@@ -20,6 +20,17 @@ mod direct;
 pub(crate) use deferred::{EPOCHS, EpochTrace, Folds, MAX_CLOSED, slot};
 pub(crate) use direct::SparseTrace;
 
+/// The largest magnitude in `v`, infinite if any is NaN (written to vectorise).
+pub(crate) fn max_abs<T: Copy + Into<f64>>(v: &[T]) -> f64 {
+    let (mut m, mut nan) = (0.0f64, false);
+    for &x in v {
+        let a = x.into().abs();
+        m = if a > m { a } else { m };
+        nan |= a.is_nan();
+    }
+    if nan { f64::INFINITY } else { m }
+}
+
 use crate::question::StateValue;
 
 /// How a group holds its shared trace.
@@ -98,6 +109,10 @@ pub(crate) struct Plan {
     pub fold_a: Vec<f64>,
     /// Reused buffer.
     pub scratch: Vec<f32>,
+    /// The largest |a|, |b| and |fold_a| (bounds for the blocks' checks).
+    pub a_max: f64,
+    pub b_max: f64,
+    pub fold_max: f64,
 }
 
 impl Plan {
@@ -203,6 +218,9 @@ impl Shared {
                 rebase_below,
             } => step.deferred(epochs, plan, *rebase_below),
         }
+        plan.a_max = max_abs(&plan.a);
+        plan.b_max = max_abs(&plan.b);
+        plan.fold_max = max_abs(&plan.fold_a);
     }
 }
 

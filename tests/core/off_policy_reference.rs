@@ -197,9 +197,17 @@ fn off_policy_hordes_match_the_reference_for_every_learner_trace_and_method() {
 
 #[test]
 fn off_policy_hordes_are_bit_identical_on_one_and_two_threads() {
-    let learners = [Learner::Td(Trace::Accumulating), Learner::Gtd];
+    let learners = [
+        Learner::Td(Trace::Accumulating),
+        Learner::Td(Trace::Replacing),
+        Learner::Gtd,
+    ];
     for learner in learners {
-        for method in [TraceMethod::Auto, TraceMethod::DIRECT] {
+        for method in [
+            TraceMethod::Auto,
+            TraceMethod::DIRECT,
+            TraceMethod::DEFERRED,
+        ] {
             let one = parallel_bits(learner, method, 1);
             assert!(
                 one == parallel_bits(learner, method, 2),

@@ -48,6 +48,8 @@
 //! paper's experiments with their reports and figures, `bench` and `soak`;
 //! `cli` (the default) adds the command line over them.
 
+#![warn(missing_docs)]
+
 pub mod agent;
 pub mod checkpoint;
 pub mod clock;

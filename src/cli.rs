@@ -85,7 +85,7 @@ pub struct SoakArgs {
 /// `horde learn`.
 #[derive(Debug, clap::Args)]
 pub struct LearnArgs {
-    /// The demon preset.
+    /// The demon preset: a file, or a built-in one (nexting, arm, weather).
     #[arg(long, default_value = "demons/nexting.toml")]
     pub demons_file: PathBuf,
     /// Demons (default: the preset's own expansion).
@@ -288,7 +288,7 @@ impl TaskArgs {
     /// The load's preset: `--demons-file`, or the built-in arm preset.
     pub fn preset(&self) -> Result<Preset> {
         match &self.demons_file {
-            Some(path) => Preset::load(path),
+            Some(path) => Preset::find(path),
             None => Ok(crate::experiment::arm_preset()),
         }
     }
@@ -586,7 +586,7 @@ fn nexting_features() -> usize {
 fn preset_arg(flag: &str, path: Option<&Path>) -> Result<Preset> {
     match path {
         None => Ok(crate::experiment::arm_preset()),
-        Some(p) => Preset::load(p).map_err(|e| argument(flag, e.to_string())),
+        Some(p) => Preset::find(p).map_err(|e| argument(flag, e.to_string())),
     }
 }
 

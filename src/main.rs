@@ -187,7 +187,7 @@ fn run(command: Command) -> horde::Result<()> {
         }
         Command::Calibrate(a) => {
             let preset = match &a.demons_file {
-                Some(p) => Preset::load(p)?,
+                Some(p) => Preset::find(p)?,
                 None => experiment::arm_preset(),
             };
             let c = experiment::calibrate(&preset, &a.targets, a.threads)?;
@@ -259,7 +259,7 @@ fn run(command: Command) -> horde::Result<()> {
 /// a pure function of the seed and the step, so that a run resumed from a
 /// checkpoint sees exactly what an uninterrupted run saw.
 fn learn(a: &LearnArgs) -> horde::Result<()> {
-    let preset = Preset::load(&a.demons_file)?;
+    let preset = Preset::find(&a.demons_file)?;
     let count = a.demons.unwrap_or(preset.len());
     let mut b = horde::Horde::builder(preset.tile_coder()).sensor_policy(preset.sensor_policy);
     if let Some(t) = a.threads {
@@ -373,7 +373,7 @@ fn learn_log(
 
 /// `horde evaluate`: streams the log and the predictions, prints the scores, draws the figures.
 fn evaluate(a: &EvaluateArgs) -> horde::Result<()> {
-    let preset = Preset::load(&a.demons_file)?;
+    let preset = Preset::find(&a.demons_file)?;
     let specs = preset.demons(a.demons.unwrap_or(preset.len()));
     let mut log = SensorLog::open(&a.data, &LogColumns::of(&preset))?;
     let mut predictions = PredictionReader::open(&a.predictions)?;

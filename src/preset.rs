@@ -244,7 +244,45 @@ impl Locator<'_> {
     }
 }
 
+/// The presets built into the crate, by name, as `demons/NAME.toml` holds them:
+/// `nexting` (the benchmark), `arm` (the arm's sensors, the experiments' load)
+/// and `weather` (the recorded weather log in `data/`).
+pub const BUILT_IN: [(&str, &str); 3] = [
+    ("nexting", include_str!("../demons/nexting.toml")),
+    ("arm", include_str!("../demons/arm.toml")),
+    ("weather", include_str!("../demons/weather.toml")),
+];
+
 impl Preset {
+    /// The built-in preset `name` (see [`BUILT_IN`]), if there is one.
+    pub fn built_in(name: &str) -> Option<Preset> {
+        let (_, text) = BUILT_IN.iter().find(|(n, _)| *n == name)?;
+        let file = format!("demons/{name}.toml");
+        Some(Preset::parse(&file, text).expect("the built-in presets are valid"))
+    }
+
+    /// The preset at `path`; where there is no file at `path` and it names a
+    /// built-in preset (`nexting`, or `demons/nexting.toml` as the repository
+    /// keeps it), the built-in one, so that the command line works from any
+    /// directory. A file at `path` always wins.
+    pub fn find(path: impl AsRef<Path>) -> Result<Preset> {
+        let path = path.as_ref();
+        if !path.exists() {
+            let in_demons = path
+                .parent()
+                .is_none_or(|d| d.as_os_str().is_empty() || d == Path::new("demons"));
+            let bare = path.extension().is_none_or(|e| e == "toml");
+            let name = path.file_stem().and_then(|n| n.to_str());
+            if let Some(preset) = name
+                .filter(|_| in_demons && bare)
+                .and_then(Preset::built_in)
+            {
+                return Ok(preset);
+            }
+        }
+        Preset::load(path)
+    }
+
     /// Reads and checks a preset file.
     pub fn load(path: impl AsRef<Path>) -> Result<Preset> {
         let path = path.as_ref();

@@ -27,12 +27,9 @@ use crate::horde::Horde;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
 
-/// The built-in arm preset (`demons/arm.toml`).
-pub const ARM_PRESET: &str = include_str!("../../demons/arm.toml");
-
-/// The arm preset, parsed.
+/// The built-in arm preset (`demons/arm.toml`), the experiments' load.
 pub fn arm_preset() -> Preset {
-    Preset::parse("demons/arm.toml", ARM_PRESET).expect("the built-in arm preset is valid")
+    Preset::built_in("arm").expect("arm is a built-in preset")
 }
 
 /// Bytes of weights a load of `demons` demons over `features` features needs.

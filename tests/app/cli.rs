@@ -134,3 +134,32 @@ fn out_of_range_values_are_refused_by_the_binary_with_the_argument_named_and_a_u
         assert!(out.stdout.is_empty(), "{args:?}: nothing ran");
     }
 }
+
+#[test]
+fn learn_finds_the_built_in_presets_from_any_directory() {
+    let elsewhere = dir().join("elsewhere");
+    std::fs::create_dir_all(&elsewhere).unwrap();
+    for args in [
+        &["learn", "--demons", "120", "--steps", "5"][..],
+        &[
+            "learn",
+            "--demons-file",
+            "weather",
+            "--demons",
+            "20",
+            "--steps",
+            "5",
+        ][..],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_horde"))
+            .args(args)
+            .current_dir(&elsewhere)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(out.status.success(), "{args:?}: {err}");
+    }
+    // A path that is neither a file nor a built-in preset is named.
+    let out = horde(&["learn", "--demons-file", "demons/nope.toml", "--steps", "5"]);
+    refused(&out, &["demons/nope.toml"]);
+}

@@ -233,3 +233,21 @@ fn an_unknown_sensor_policy_is_refused_with_its_line() {
         "{e}"
     );
 }
+
+#[test]
+fn built_in_presets_are_found_by_name_and_a_file_wins() {
+    use horde::preset::{BUILT_IN, Preset};
+    for (name, text) in BUILT_IN {
+        let by_name = Preset::built_in(name).unwrap();
+        assert_eq!(by_name.len(), Preset::parse(name, text).unwrap().len());
+        // `demons/NAME.toml` exists in the repository (the tests run there) and is read.
+        let file = Preset::find(format!("demons/{name}.toml")).unwrap();
+        assert_eq!(file.len(), by_name.len());
+        assert_eq!(Preset::find(name).unwrap().len(), by_name.len());
+    }
+    assert!(Preset::built_in("nope").is_none());
+    let e = Preset::find("elsewhere/nexting.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("elsewhere/nexting.toml"), "{e}");
+}

@@ -11,6 +11,7 @@
 //! This module does not build experiments (see `experiment`).
 
 mod concurrent;
+mod sequential;
 
 use std::time::Instant;
 
@@ -368,10 +369,10 @@ impl Agent {
                 let steps = lag.learned;
                 (lag, steps)
             }
-            _ => {
-                let before = self.horde.steps();
-                self.run_sequential(env, &mut cycles)?;
-                (HordeLag::default(), self.horde.steps() - before)
+            Schedule::Standard => self.run_sequential(sequential::standard, env, &mut cycles)?,
+            Schedule::Reactive => self.run_sequential(sequential::reactive, env, &mut cycles)?,
+            Schedule::Interruptible => {
+                self.run_sequential(sequential::interruptible, env, &mut cycles)?
             }
         };
         let log = env.log().clone();
@@ -386,6 +387,18 @@ impl Agent {
             horde_steps,
             lag,
         })
+    }
+
+    /// Runs one episode of a sequential order; returns the (zero) lag and the horde's steps.
+    fn run_sequential(
+        &mut self,
+        order: fn(&mut Agent, &mut dyn AsyncEnv, &mut Cycles) -> Result<()>,
+        env: &mut dyn AsyncEnv,
+        cycles: &mut Cycles,
+    ) -> Result<(HordeLag, u64)> {
+        let before = self.horde.steps();
+        order(self, env, cycles)?;
+        Ok((HordeLag::default(), self.horde.steps() - before))
     }
 
     /// Runs one episode of a synchronous task in the standard or the reactive
@@ -467,126 +480,5 @@ impl Agent {
             carried: 0.0,
             state: obs.control_state,
         })
-    }
-
-    fn run_sequential(&mut self, env: &mut dyn AsyncEnv, cycles: &mut Cycles) -> Result<()> {
-        let schedule = self.params.schedule;
-        let mut obs = Observation::default();
-        let mut c = self.begin(env, &mut obs)?;
-        self.horde.start(&obs.sensors)?;
-        let start = obs.time;
-        loop {
-            env.observe_into(&mut obs)?;
-            let reward = obs.reward + std::mem::take(&mut c.carried);
-            if obs.done() {
-                self.controller
-                    .learn(&Transition::terminal(&c.x, c.a, reward))?;
-                self.horde.step(&obs.sensors, obs.terminated)?;
-                break;
-            }
-            if obs.time.secs_since(start) > self.params.episode_limit {
-                return Err(Error::Order(
-                    "the episode ran past the agent's episode_limit",
-                ));
-            }
-            let t0 = Instant::now();
-            self.control_features.active(&obs.sensors, &mut c.x_next);
-            let a_next = self.controller.choose(&c.x_next)?;
-            let choose_ns = ns(t0);
-            let chosen = env.now();
-            let mut rec = CycleRecord {
-                observed: obs.time,
-                chosen,
-                acted: None,
-                horde_start: chosen,
-                horde_end: chosen,
-                action: a_next,
-                choose_ns,
-                control_ns: 0,
-                features_ns: 0,
-                learn_ns: 0,
-                interrupted: false,
-            };
-            // Interruptible: a situation that changed since the last decision is
-            // answered at once, before the learning step (its first "chunk boundary").
-            let changed = schedule == Schedule::Interruptible && obs.control_state != c.state;
-            if schedule == Schedule::Reactive || changed {
-                rec.acted = Some(env.act(a_next)?);
-                rec.interrupted = changed;
-            }
-            // The learning step: the control update, then the horde.
-            let t_learn = Instant::now();
-            self.controller
-                .learn(&Transition::new(&c.x, c.a, reward, &c.x_next, a_next))?;
-            rec.control_ns = ns(t_learn);
-            rec.horde_start = env.now();
-            let mut taken_over = None;
-            c.state = obs.control_state;
-            if schedule == Schedule::Interruptible && !changed {
-                let state = obs.control_state;
-                let Agent {
-                    controller,
-                    control_features,
-                    horde,
-                    ..
-                } = self;
-                let mut poll = Observation::default();
-                let mut x_poll = Vec::new();
-                let mut failure = None;
-                let mut carried = 0.0;
-                let mut between = || {
-                    if taken_over.is_some() || failure.is_some() {
-                        return;
-                    }
-                    if let Err(e) = env.observe_into(&mut poll) {
-                        failure = Some(e);
-                        return;
-                    }
-                    carried += poll.reward;
-                    if poll.done() || poll.control_state == state {
-                        return;
-                    }
-                    control_features.active(&poll.sensors, &mut x_poll);
-                    let chosen = controller.choose(&x_poll);
-                    match chosen.and_then(|a| env.act(a).map(|t| (a, t))) {
-                        Ok((a, t)) => {
-                            taken_over =
-                                Some((std::mem::take(&mut x_poll), a, t, poll.control_state))
-                        }
-                        Err(e) => failure = Some(e),
-                    }
-                };
-                horde.step_interruptible(None, &obs.sensors, false, &mut between)?;
-                c.carried += carried;
-                if let Some(e) = failure {
-                    return Err(e);
-                }
-            } else {
-                self.horde.step(&obs.sensors, false)?;
-            }
-            rec.horde_end = env.now();
-            rec.features_ns = self.horde.last_coding_ns();
-            rec.learn_ns = ns(t_learn);
-            match taken_over {
-                Some((x_poll, a, t, state)) => {
-                    // The interruption's decision replaces this cycle's, which was never sent.
-                    rec.interrupted = true;
-                    rec.action = a;
-                    rec.acted = Some(t);
-                    c.x = x_poll;
-                    c.a = a;
-                    c.state = state;
-                }
-                None => {
-                    if rec.acted.is_none() {
-                        rec.acted = Some(env.act(a_next)?);
-                    }
-                    std::mem::swap(&mut c.x, &mut c.x_next);
-                    c.a = a_next;
-                }
-            }
-            cycles.push(rec);
-        }
-        Ok(())
     }
 }

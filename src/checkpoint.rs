@@ -418,6 +418,37 @@ fn decode_limited<T: DeserializeOwned, R: bincode::de::read::Reader>(
     Ok(value)
 }
 
+/// What a checkpoint file holds; it comes first in the payload.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub(crate) enum Contents {
+    /// A horde ([`Horde::save_checkpoint`](crate::Horde::save_checkpoint)).
+    Horde,
+    /// An agent: its controller, then its horde.
+    Agent,
+}
+
+impl Contents {
+    /// Reads the first value of a checkpoint and checks it is `self`.
+    pub(crate) fn expect(self, r: &mut Reader) -> Result<()> {
+        let got: Contents = r.take()?;
+        if got == self {
+            return Ok(());
+        }
+        let name = |c: Contents| match c {
+            Contents::Horde => "a horde",
+            Contents::Agent => "an agent",
+        };
+        Err(Error::Checkpoint {
+            path: r.path().to_path_buf(),
+            why: format!(
+                "holds {}, not {}: load it with the matching load_checkpoint",
+                name(got),
+                name(self)
+            ),
+        })
+    }
+}
+
 /// Writes `value` as a checkpoint of one value, atomically.
 pub fn save<T: Serialize>(path: &Path, value: &T) -> Result<()> {
     let mut w = Writer::create(path)?;

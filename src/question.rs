@@ -11,8 +11,9 @@
 use std::fmt;
 use std::sync::Arc;
 
+use serde::{Deserialize, Serialize};
+
 use crate::error::{Error, Result, check_unit};
-use crate::learn::Target;
 
 /// A user-written function of the observation.
 pub type ObservationFn = Arc<dyn Fn(&[f64]) -> f64 + Send + Sync>;
@@ -355,5 +356,86 @@ impl Question {
         self.terminal
             .validate(&format!("{what}: terminal value"), sensors)?;
         self.continuation.validate(&format!("{what}: gamma"))
+    }
+}
+
+/// The greedy action of the action values `q`: the largest, ties broken by the
+/// lowest action index. Panics if `q` is empty.
+pub fn greedy_action(q: &[f64]) -> usize {
+    assert!(!q.is_empty(), "greedy_action of no actions");
+    let mut best = 0;
+    for (a, &v) in q.iter().enumerate().skip(1) {
+        if v > q[best] {
+            best = a;
+        }
+    }
+    best
+}
+
+/// A target policy pi(.|s) defined by the current action values: the shape of
+/// the horde's target policies.
+///
+/// [`Target::probs`] turns the action values q(s, .) into the probabilities
+/// pi(.|s). A greedy target is greedy with respect to the learner's own
+/// current estimates (Greedy-GQ), so its probabilities change as it learns;
+/// the caller computes rho_t = pi(A_t|S_t) / mu(A_t|S_t) from them.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Target {
+    /// All probability on [`greedy_action`] (ties to the lowest index).
+    Greedy,
+    /// epsilon / |A| on every action, plus 1 - epsilon on the greedy one.
+    EpsilonGreedy(f64),
+    /// All probability on the given action, whatever the values.
+    Fixed(usize),
+}
+
+impl Target {
+    /// Writes pi(a|s) for every action a into `out`, given q(s, .) in `q`.
+    ///
+    /// Panics if `q` is empty, `out` has another length, or a fixed action is
+    /// out of range: check the target once with [`Target::validate`].
+    pub fn probs(&self, q: &[f64], out: &mut [f64]) {
+        assert_eq!(q.len(), out.len(), "one probability per action value");
+        match *self {
+            Target::Greedy => {
+                out.fill(0.0);
+                out[greedy_action(q)] = 1.0;
+            }
+            Target::EpsilonGreedy(eps) => {
+                out.fill(eps / q.len() as f64);
+                out[greedy_action(q)] += 1.0 - eps;
+            }
+            Target::Fixed(a) => {
+                out.fill(0.0);
+                out[a] = 1.0;
+            }
+        }
+    }
+
+    /// pi(action | s) given q(s, .): what [`Target::probs`] writes for one action.
+    pub fn prob(&self, q: &[f64], action: usize) -> f64 {
+        let greedy = f64::from(u8::from(greedy_action(q) == action));
+        match *self {
+            Target::Greedy => greedy,
+            Target::EpsilonGreedy(eps) => eps / q.len() as f64 + (1.0 - eps) * greedy,
+            Target::Fixed(a) => f64::from(u8::from(a == action)),
+        }
+    }
+
+    /// Checks the target makes sense for `actions` actions.
+    pub fn validate(&self, actions: usize) -> Result<()> {
+        if actions == 0 {
+            return Err(Error::invalid("target policy", "there are no actions"));
+        }
+        match *self {
+            Target::Greedy => Ok(()),
+            Target::EpsilonGreedy(eps) => check_unit("target policy: epsilon", eps),
+            Target::Fixed(a) if a < actions => Ok(()),
+            Target::Fixed(a) => Err(Error::invalid(
+                "target policy: action",
+                format!("{a} is not one of the {actions} actions"),
+            )),
+        }
     }
 }

@@ -5,7 +5,8 @@
 //! refused at once); what needs the horde (sensor indices, control demons'
 //! ids, the custom cumulant's slots) is checked when the horde is built.
 
-use horde::learn::{Answer, Learner, StepSize, Target, Trace};
+use horde::learn::{Answer, Learner, StepSize, Trace};
+use horde::question::Target;
 use horde::question::{Cumulant as CoreCumulant, StateValue};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;

@@ -17,12 +17,13 @@ use std::time::Instant;
 
 use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::Contents;
 use crate::clock::Time;
 use crate::control::{ControlLearner, Transition};
 use crate::env::{AsyncEnv, EpisodeLog, Observation, Reaction, SyncEnv};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
-use crate::horde::{Contents, Horde};
+use crate::horde::Horde;
 use crate::schedule::Schedule;
 
 /// Most cycle records an episode keeps (an unloaded agent cycles every microsecond);

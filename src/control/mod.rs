@@ -36,7 +36,6 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use crate::env::{EMERGENCY, MOVE, STOP};
 use crate::error::{Error, Result, check_unit};
 use crate::learn::{StepSize, Trace};
 
@@ -418,10 +417,10 @@ impl Core {
 /// The paper's control condition: a fixed rule, no learning.
 ///
 /// Chooses `response` when feature `trigger` is active, else `otherwise`.
-/// [`HardWired::emergency_stop`] is the controller of Experiment 2: with
-/// features the one-hot code of the emergency flag (`features::OneHot { sensor: 0,
-/// states: 2, .. }` on the arm tasks), it stops as soon as an observation
-/// shows the emergency. It runs in the same loop as the learners, learning
+/// `HardWired::new(2, 2, env::EMERGENCY, env::STOP, env::MOVE)` is the
+/// controller of Experiment 2: with features the one-hot code of the
+/// emergency flag (`features::OneHot { sensor: 0, states: 2, .. }` on the arm
+/// tasks), it stops as soon as an observation shows the emergency. It runs in the same loop as the learners, learning
 /// step and all, so the comparison differs only in the rule.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct HardWired {
@@ -455,17 +454,6 @@ impl HardWired {
             response,
             otherwise,
         })
-    }
-
-    /// Stop when the one-hot emergency flag shows Emergency, else move.
-    pub fn emergency_stop() -> Self {
-        HardWired {
-            actions: 2,
-            features: 2,
-            trigger: EMERGENCY,
-            response: STOP,
-            otherwise: MOVE,
-        }
     }
 
     fn rule(&self, x: &[u32]) -> Result<usize> {

@@ -14,7 +14,7 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlLearner, ControlParams, HardWired, SarsaLambda};
-use crate::env::{ImpactParams, ImpactPrevention};
+use crate::env::{EMERGENCY, ImpactParams, ImpactPrevention, MOVE, STOP};
 use crate::error::Result;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
@@ -86,7 +86,7 @@ pub fn run_impact(
     // three, so it learns from them padded with zeros for load and temperature.
     let horde = build_load(&opts.preset, opts.demons, opts.threads)?;
     let sensors = opts.preset.sensors.len();
-    let hard = HardWired::emergency_stop();
+    let hard = HardWired::new(2, 2, EMERGENCY, STOP, MOVE)?;
     let mut agent = Agent::new(
         Box::new(hard.clone()),
         Box::new(flag_features(sensors)),

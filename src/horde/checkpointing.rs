@@ -2,6 +2,7 @@
 //! the groups', and saving and loading it through [`crate::checkpoint`].
 
 use super::*;
+use crate::checkpoint::Contents;
 
 /// What identifies a horde's shape: a checkpoint loads only into a horde with the same.
 #[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -15,37 +16,6 @@ struct Fingerprint {
     columns: u64,
     /// Per user-written or control demon: its id, name and actions.
     custom: Vec<(usize, String, usize)>,
-}
-
-/// What a checkpoint file holds; it comes first in the payload.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub(crate) enum Contents {
-    /// A horde ([`Horde::save_checkpoint`]).
-    Horde,
-    /// An agent: its controller, then its horde.
-    Agent,
-}
-
-impl Contents {
-    /// Reads the first value of a checkpoint and checks it is `self`.
-    pub(crate) fn expect(self, r: &mut crate::checkpoint::Reader) -> Result<()> {
-        let got: Contents = r.take()?;
-        if got == self {
-            return Ok(());
-        }
-        let name = |c: Contents| match c {
-            Contents::Horde => "a horde",
-            Contents::Agent => "an agent",
-        };
-        Err(Error::Checkpoint {
-            path: r.path().to_path_buf(),
-            why: format!(
-                "holds {}, not {}: load it with the matching load_checkpoint",
-                name(got),
-                name(self)
-            ),
-        })
-    }
 }
 
 /// The horde's state apart from its groups' weights, which follow it in the

@@ -9,7 +9,8 @@
 
 use super::custom::{Demon, Transition};
 use crate::error::{Error, Result};
-use crate::learn::{GqLambda, OffPolicySignals, StepSize, Target};
+use crate::learn::{GqLambda, OffPolicySignals, StepSize};
+use crate::question::Target;
 use crate::question::{Cumulant, StateValue};
 
 /// A GQ(lambda) control demon over the horde's features and `actions` actions.

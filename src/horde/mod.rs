@@ -26,7 +26,6 @@ mod stream;
 mod trace;
 
 pub use builder::HordeBuilder;
-pub(crate) use checkpointing::Contents;
 #[cfg(feature = "experiments")]
 pub(crate) use columns::Columns;
 pub use control::{ControlSpec, GqDemon};

@@ -10,7 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::gtd::{FeatureVector, gradient_correction};
 use super::{OffPolicySignals, check_features};
-use crate::error::{Error, Result, check_unit};
+use crate::error::{Error, Result};
 
 /// The index of state feature `j` in action `action`'s block: action * n + j
 /// for `state_features` = n state features.
@@ -27,87 +27,6 @@ pub fn state_action_features(x: &[u32], action: usize, state_features: usize, ou
         x.iter()
             .map(|&j| state_action_index(state_features, action, j)),
     );
-}
-
-/// The greedy action of the action values `q`: the largest, ties broken by the
-/// lowest action index. Panics if `q` is empty.
-pub fn greedy_action(q: &[f64]) -> usize {
-    assert!(!q.is_empty(), "greedy_action of no actions");
-    let mut best = 0;
-    for (a, &v) in q.iter().enumerate().skip(1) {
-        if v > q[best] {
-            best = a;
-        }
-    }
-    best
-}
-
-/// A target policy pi(.|s) defined by the current action values: the shape of
-/// the horde's target policies.
-///
-/// [`Target::probs`] turns the action values q(s, .) into the probabilities
-/// pi(.|s). A greedy target is greedy with respect to the learner's own
-/// current estimates (Greedy-GQ), so its probabilities change as it learns;
-/// the caller computes rho_t = pi(A_t|S_t) / mu(A_t|S_t) from them.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum Target {
-    /// All probability on [`greedy_action`] (ties to the lowest index).
-    Greedy,
-    /// epsilon / |A| on every action, plus 1 - epsilon on the greedy one.
-    EpsilonGreedy(f64),
-    /// All probability on the given action, whatever the values.
-    Fixed(usize),
-}
-
-impl Target {
-    /// Writes pi(a|s) for every action a into `out`, given q(s, .) in `q`.
-    ///
-    /// Panics if `q` is empty, `out` has another length, or a fixed action is
-    /// out of range: check the target once with [`Target::validate`].
-    pub fn probs(&self, q: &[f64], out: &mut [f64]) {
-        assert_eq!(q.len(), out.len(), "one probability per action value");
-        match *self {
-            Target::Greedy => {
-                out.fill(0.0);
-                out[greedy_action(q)] = 1.0;
-            }
-            Target::EpsilonGreedy(eps) => {
-                out.fill(eps / q.len() as f64);
-                out[greedy_action(q)] += 1.0 - eps;
-            }
-            Target::Fixed(a) => {
-                out.fill(0.0);
-                out[a] = 1.0;
-            }
-        }
-    }
-
-    /// pi(action | s) given q(s, .): what [`Target::probs`] writes for one action.
-    pub fn prob(&self, q: &[f64], action: usize) -> f64 {
-        let greedy = f64::from(u8::from(greedy_action(q) == action));
-        match *self {
-            Target::Greedy => greedy,
-            Target::EpsilonGreedy(eps) => eps / q.len() as f64 + (1.0 - eps) * greedy,
-            Target::Fixed(a) => f64::from(u8::from(a == action)),
-        }
-    }
-
-    /// Checks the target makes sense for `actions` actions.
-    pub fn validate(&self, actions: usize) -> Result<()> {
-        if actions == 0 {
-            return Err(Error::invalid("target policy", "there are no actions"));
-        }
-        match *self {
-            Target::Greedy => Ok(()),
-            Target::EpsilonGreedy(eps) => check_unit("target policy: epsilon", eps),
-            Target::Fixed(a) if a < actions => Ok(()),
-            Target::Fixed(a) => Err(Error::invalid(
-                "target policy: action",
-                format!("{a} is not one of the {actions} actions"),
-            )),
-        }
-    }
 }
 
 /// phi(s, a) without storing it: the state's active indices in one action block.
@@ -185,7 +104,7 @@ impl FeatureVector for PolicyWeighted<'_> {
 /// q(s, a) = w . phi(s, a) learned off-policy, with secondary weights h and
 /// trace e, all dense over actions * state_features weights.
 ///
-/// With a [`Target::Greedy`] target recomputed from the current values every
+/// With a [`Target::Greedy`](crate::question::Target::Greedy) target recomputed from the current values every
 /// step this is Greedy-GQ (lambda = 0 in Maei et al. 2010; lambda > 0 cuts
 /// the trace whenever a non-greedy action is taken, since then rho_t = 0).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -271,7 +190,7 @@ impl GqLambda {
     ///
     /// `x_t` and `x_tp1` are the active state features of S_t and S_{t+1},
     /// `a_t` the action taken, `pi_tp1` the target policy pi(.|S_{t+1}) (for
-    /// example from [`Target::probs`] on [`GqLambda::q_values`]); at the end of
+    /// example from [`Target::probs`](crate::question::Target::probs) on [`GqLambda::q_values`]); at the end of
     /// an episode gamma_{t+1} = 0 and `x_tp1`, `pi_tp1` do not matter.
     ///
     /// phi_t = phi(S_t, A_t); phi_bar_{t+1} = sum_a pi(a|S_{t+1}) phi(S_{t+1}, a);

@@ -16,7 +16,7 @@ mod td;
 mod true_online;
 
 pub use autostep::{AutostepLms, AutostepParams, AutostepTd};
-pub use gq::{GqLambda, Target, greedy_action, state_action_features, state_action_index};
+pub use gq::{GqLambda, state_action_features, state_action_index};
 pub use gtd::{GtdLambda, OffPolicyTd, Tdc};
 pub use td::TdLambda;
 pub use true_online::TrueOnlineTd;

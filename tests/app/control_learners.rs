@@ -354,7 +354,14 @@ fn epsilon_greedy_explores_at_its_rate_and_is_reproducible_by_seed() {
 
 #[test]
 fn hardwired_stops_on_the_emergency_feature_only() {
-    let mut h = HardWired::emergency_stop();
+    let mut h = HardWired::new(
+        2,
+        2,
+        horde::env::EMERGENCY,
+        horde::env::STOP,
+        horde::env::MOVE,
+    )
+    .unwrap();
     assert_eq!(h.choose(&[0]).unwrap(), MOVE);
     assert_eq!(h.choose(&[1]).unwrap(), STOP);
     assert!(h.choose(&[2]).is_err());

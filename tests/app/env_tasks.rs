@@ -481,7 +481,14 @@ fn hardwired_controller_stops_within_one_cycle_of_the_press() {
         states: 2,
         sensors: 3,
     };
-    let mut controller = HardWired::emergency_stop();
+    let mut controller = HardWired::new(
+        2,
+        2,
+        horde::env::EMERGENCY,
+        horde::env::STOP,
+        horde::env::MOVE,
+    )
+    .unwrap();
     let (mut env, clock) = impact_env(9);
     let mut x = Vec::new();
     env.reset().unwrap();

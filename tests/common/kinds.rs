@@ -3,7 +3,8 @@
 use horde::checkpoint;
 use horde::features::{TileCoder, TileCoderBuilder, TileGroup};
 use horde::horde::{ControlSpec, Demon, PlainDemon, RupeeParams, SensorPolicy, Transition};
-use horde::learn::{Answer, Learner, StepSize, Target, Trace};
+use horde::learn::{Answer, Learner, StepSize, Trace};
+use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonId, DemonSpec, Horde};
 

@@ -6,7 +6,8 @@
 
 use horde::features::{FeatureMap, TileCoder, TileCoderBuilder, TileGroup};
 use horde::horde::{ControlSpec, RupeeParams, TraceMethod};
-use horde::learn::{Answer, Learner, StepSize, Target, Trace};
+use horde::learn::{Answer, Learner, StepSize, Trace};
+use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonId, DemonSpec, Horde};
 

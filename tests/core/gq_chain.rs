@@ -8,7 +8,8 @@
 //! the right end). Features are tabular: state s is the single active
 //! feature s, and phi(s, a) is feature a * 6 + s.
 
-use horde::learn::{GqLambda, OffPolicySignals, Target, greedy_action, state_action_features};
+use horde::learn::{GqLambda, OffPolicySignals, state_action_features};
+use horde::question::{Target, greedy_action};
 
 use crate::common::Lcg;
 

@@ -2,7 +2,8 @@
 
 use horde::features::OneHot;
 use horde::horde::ControlSpec;
-use horde::learn::{Answer, Learner, StepSize, Target};
+use horde::learn::{Answer, Learner, StepSize};
+use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonSpec, Horde, ReferenceHorde};
 

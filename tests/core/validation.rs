@@ -6,7 +6,8 @@ use horde::agent::{Agent, AgentParams};
 use horde::control::{ControlParams, Policy, SarsaLambda};
 use horde::features::{FeatureMap, OneHot, TileCoderBuilder, TileGroup};
 use horde::horde::{ControlSpec, RupeeParams, TraceMethod};
-use horde::learn::{Answer, Learner, StepSize, Target};
+use horde::learn::{Answer, Learner, StepSize};
+use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonSpec, Error, Horde, HordeBuilder};
 

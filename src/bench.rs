@@ -193,8 +193,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let steps_per_s = opts.steps as f64 / times.iter().sum::<f64>().max(f64::MIN_POSITIVE);
     let _ = total;
     times.sort_by(f64::total_cmp);
-    let median = times[times.len() / 2];
-    let p99 = times[((times.len() as f64 * 0.99) as usize).min(times.len() - 1)];
+    let median = crate::stats::quantile_sorted(&times, 0.5);
+    let p99 = crate::stats::quantile_sorted(&times, 0.99);
     let active = horde.feature_map().max_active();
     let features = horde.features();
     let weight_bytes = features * opts.demons * 4;

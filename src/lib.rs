@@ -63,6 +63,7 @@ pub mod learn;
 pub mod preset;
 pub mod question;
 pub mod schedule;
+pub mod stats;
 pub mod system;
 pub mod workload;
 

@@ -250,8 +250,8 @@ pub fn soak(opts: &SoakOptions) -> Result<SoakReport> {
         round_trips,
         round_trips_identical: identical,
         checkpoint_bytes,
-        save_ms_median: crate::agent::median(saves.into_iter()),
-        load_ms_median: crate::agent::median(loads.into_iter()),
+        save_ms_median: crate::stats::median(saves),
+        load_ms_median: crate::stats::median(loads),
         seconds: began.elapsed().as_secs_f64(),
     })
 }

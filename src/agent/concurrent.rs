@@ -20,12 +20,13 @@ use std::collections::VecDeque;
 use std::sync::{Condvar, Mutex};
 use std::time::{Duration, Instant};
 
-use super::{Agent, CycleRecord, Cycles, HordeLag, median, ns};
+use super::{Agent, CycleRecord, Cycles, HordeLag, ns};
 use crate::clock::Time;
 use crate::control::Transition;
 use crate::env::{AsyncEnv, Observation};
 use crate::error::{Error, Result};
 use crate::horde::Horde;
+use crate::stats::median;
 
 /// What the actor hands the horde.
 struct Message {
@@ -245,8 +246,8 @@ pub(super) fn run(
     Ok(HordeLag {
         learned,
         skipped: mailbox.skipped(),
-        lag_us_median: median(lags.into_iter()),
-        step_us_median: median(steps.into_iter()),
+        lag_us_median: median(lags),
+        step_us_median: median(steps),
     })
 }
 

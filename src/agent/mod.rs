@@ -139,29 +139,13 @@ impl EpisodeRecord {
         if self.schedule == Schedule::Concurrent {
             return self.lag.step_us_median;
         }
-        median(
+        crate::stats::median(
             self.cycles
                 .iter()
                 .filter(|c| c.learn_ns > 0)
                 .map(|c| c.learn_ns as f64 / 1e3),
         )
     }
-}
-
-/// The median of some numbers (NaN for none).
-pub fn median(values: impl Iterator<Item = f64>) -> f64 {
-    quantile(values, 0.5)
-}
-
-/// The q-quantile (nearest rank) of some numbers (NaN for none).
-pub fn quantile(values: impl Iterator<Item = f64>, q: f64) -> f64 {
-    let mut v: Vec<f64> = values.filter(|x| !x.is_nan()).collect();
-    if v.is_empty() {
-        return f64::NAN;
-    }
-    v.sort_by(f64::total_cmp);
-    let k = ((v.len() as f64 - 1.0) * q).round() as usize;
-    v[k.min(v.len() - 1)]
 }
 
 /// A control learner and a horde, run in a schedule's order.

@@ -13,11 +13,11 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::Serialize;
 
 use super::{build_load, load_bytes};
-use crate::agent::median;
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::horde::Horde;
 use crate::preset::Preset;
+use crate::stats::median;
 
 /// One measured point of the line.
 #[derive(Clone, Debug, Serialize)]
@@ -82,7 +82,7 @@ pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
         horde.step(o, false)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
     }
-    Ok(median(times.into_iter()))
+    Ok(median(times))
 }
 
 /// Measures the step at two demon counts and picks counts for `targets_ms`.

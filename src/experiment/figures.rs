@@ -17,6 +17,7 @@
 use std::error::Error as StdError;
 use std::path::Path;
 
+use crate::stats::quantile_sorted;
 use plotters::chart::MeshStyle;
 use plotters::coord::Shift;
 use plotters::coord::types::RangedCoordf64;
@@ -103,15 +104,6 @@ impl BoxStats {
             .map_or(self.high, |&o| o.max(self.high));
         (lo, hi)
     }
-}
-
-/// The `q`-quantile of sorted, non-empty `v`, interpolating linearly.
-fn quantile_sorted(v: &[f64], q: f64) -> f64 {
-    let rank = q * (v.len() - 1) as f64;
-    let below = rank.floor() as usize;
-    let above = (below + 1).min(v.len() - 1);
-    let frac = rank - below as f64;
-    v[below] + (v[above] - v[below]) * frac
 }
 
 /// Key result: per load (x groups labelled e.g. "12,345 demons\n48.7 ms";

@@ -21,11 +21,12 @@ pub use stop::{StopOptions, StopRun, run_stop};
 
 use serde::Serialize;
 
-use crate::agent::{EpisodeRecord, median, quantile};
+use crate::agent::EpisodeRecord;
 use crate::error::{Error, Result};
 use crate::horde::Horde;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
+use crate::stats::{median, quantile};
 
 /// The built-in arm preset (`demons/arm.toml`), the experiments' load.
 pub fn arm_preset() -> Preset {

@@ -19,13 +19,14 @@ use super::{
     Calibration, ImpactOptions, Padded, ScheduleSummary, StopOptions, arm_preset, build_load,
     calibrate, run_impact, run_stop, summarise,
 };
-use crate::agent::{Agent, AgentParams, EpisodeRecord, median, quantile};
+use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlParams, SarsaLambda};
 use crate::env::{EmergencyStopParams, HallwayParams, HallwayWorld};
 use crate::error::{Error, Result};
 use crate::features::OneHot;
 use crate::schedule::Schedule;
+use crate::stats::{median, quantile};
 
 /// What `horde reproduce` runs.
 #[derive(Clone, Debug)]

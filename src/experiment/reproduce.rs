@@ -153,9 +153,7 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
     // Experiment 1 at every load.
     let mut experiment1 = Vec::new();
     let mut exp1_runs = Vec::new();
-    let mut exp1_csv = String::from(
-        "target_ms,demons,schedule,trial,episode,reward,reaction_us,onset_to_observe_us,observe_to_act_us,failed_stop,learning_step_us\n",
-    );
+    let mut exp1_csv = Vec::new();
     for load in &calibration.loads {
         let mut stop = StopOptions::new(load.demons, preset.clone());
         stop.trials = trials;
@@ -174,15 +172,19 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         for (schedule, ts) in &run.trials {
             for (t, eps) in ts.iter().enumerate() {
                 for (k, e) in eps.iter().enumerate() {
-                    episode_row(
-                        &mut exp1_csv,
-                        load.target_ms,
-                        load.demons,
-                        schedule.name(),
-                        t,
-                        k,
-                        e,
-                    );
+                    exp1_csv.push(Exp1Row {
+                        target_ms: load.target_ms,
+                        demons: load.demons,
+                        schedule: *schedule,
+                        trial: t,
+                        episode: k,
+                        reward: e.reward,
+                        reaction_us: e.reaction.map(|r| r.total_us()),
+                        onset_to_observe_us: e.reaction.and_then(|r| r.onset_to_observation_us()),
+                        observe_to_act_us: e.reaction.and_then(|r| r.observation_to_action_us()),
+                        failed_stop: e.failed_stop,
+                        learning_step_us: e.learning_step_us_median(),
+                    });
                 }
             }
         }
@@ -193,7 +195,7 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         });
         exp1_runs.push(run.trials);
     }
-    write(&opts.out.join("exp1_episodes.csv"), &exp1_csv)?;
+    write_csv(&opts.out.join("exp1_episodes.csv"), &exp1_csv)?;
 
     // Experiment 2 at the largest load up to 50 ms (the paper's 50 ms).
     let exp2_load = calibration
@@ -213,30 +215,24 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         (impact.participants * impact.episodes * conditions) as u64,
     );
     let exp2 = run_impact(&impact, |_, _| progress.tick())?;
-    let mut exp2_csv = String::from(
-        "condition,episode,press_ms,stop_ms,contact_ms,failed_stop,reaction_us,learning_step_us\n",
-    );
+    let mut exp2_csv = Vec::new();
     for (name, eps) in &exp2.episodes {
         for (k, e) in eps.iter().enumerate() {
-            let since = |t: Option<crate::clock::Time>| {
-                t.map_or(String::new(), |t| {
-                    format!("{:.3}", t.micros_since(e.log.start) / 1e3)
-                })
-            };
-            let _ = writeln!(
-                exp2_csv,
-                "{name},{k},{},{},{},{},{},{:.1}",
-                since(e.log.onset),
-                since(e.log.response),
-                since(e.log.deadline),
-                e.failed_stop,
-                e.reaction
-                    .map_or(String::new(), |r| format!("{:.1}", r.total_us())),
-                e.learning_step_us_median()
-            );
+            let since =
+                |t: Option<crate::clock::Time>| t.map(|t| t.micros_since(e.log.start) / 1e3);
+            exp2_csv.push(Exp2Row {
+                condition: name,
+                episode: k,
+                press_ms: since(e.log.onset),
+                stop_ms: since(e.log.response),
+                contact_ms: since(e.log.deadline),
+                failed_stop: e.failed_stop,
+                reaction_us: e.reaction.map(|r| r.total_us()),
+                learning_step_us: e.learning_step_us_median(),
+            });
         }
     }
-    write(&opts.out.join("exp2_episodes.csv"), &exp2_csv)?;
+    write_csv(&opts.out.join("exp2_episodes.csv"), &exp2_csv)?;
 
     // Hallway World at a middle load.
     let hallway_load = calibration.loads.get(2).map_or(0, |l| l.demons);
@@ -246,20 +242,19 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         (hallway_episodes * Schedule::ALL.len()) as u64,
     );
     let (hallway, hallway_runs) = run_hallway(hallway_load, hallway_episodes, opts.seed, progress)?;
-    let mut hallway_csv = String::from("schedule,episode,reward,duration_ms,end\n");
+    let mut hallway_csv = Vec::new();
     for (schedule, eps) in &hallway_runs {
         for (k, e) in eps.iter().enumerate() {
-            let _ = writeln!(
-                hallway_csv,
-                "{},{k},{:.3},{:.1},{:?}",
-                schedule.name(),
-                e.reward,
-                e.log.duration().map_or(f64::NAN, |d| d.as_secs_f64() * 1e3),
-                e.log.end.map(|x| x.reason)
-            );
+            hallway_csv.push(HallwayRow {
+                schedule: *schedule,
+                episode: k,
+                reward: e.reward,
+                duration_ms: e.log.duration().map(|d| d.as_secs_f64() * 1e3),
+                end: e.log.end.map(|x| x.reason),
+            });
         }
     }
-    write(&opts.out.join("hallway_episodes.csv"), &hallway_csv)?;
+    write_csv(&opts.out.join("hallway_episodes.csv"), &hallway_csv)?;
 
     let direction = direction(&experiment1, &exp2.summaries);
     let summary = Summary {
@@ -285,26 +280,53 @@ fn write(path: &Path, text: &str) -> Result<()> {
     std::fs::write(path, text).map_err(io(path))
 }
 
-fn episode_row(
-    csv: &mut String,
-    target: f64,
+/// One Experiment 1 episode, a row of `exp1_episodes.csv` (empty cells: no reaction).
+#[derive(Serialize)]
+struct Exp1Row {
+    target_ms: f64,
     demons: usize,
-    schedule: &str,
+    schedule: Schedule,
     trial: usize,
     episode: usize,
-    e: &EpisodeRecord,
-) {
-    let f = |v: Option<f64>| v.map_or(String::new(), |v| format!("{v:.1}"));
-    let _ = writeln!(
-        csv,
-        "{target},{demons},{schedule},{trial},{episode},{:.1},{},{},{},{},{:.1}",
-        e.reward,
-        f(e.reaction.map(|r| r.total_us())),
-        f(e.reaction.and_then(|r| r.onset_to_observation_us())),
-        f(e.reaction.and_then(|r| r.observation_to_action_us())),
-        e.failed_stop,
-        e.learning_step_us_median()
-    );
+    reward: f64,
+    reaction_us: Option<f64>,
+    onset_to_observe_us: Option<f64>,
+    observe_to_act_us: Option<f64>,
+    failed_stop: bool,
+    learning_step_us: f64,
+}
+
+/// One Experiment 2 episode, a row of `exp2_episodes.csv` (times since the episode's start).
+#[derive(Serialize)]
+struct Exp2Row<'a> {
+    condition: &'a str,
+    episode: usize,
+    press_ms: Option<f64>,
+    stop_ms: Option<f64>,
+    contact_ms: Option<f64>,
+    failed_stop: bool,
+    reaction_us: Option<f64>,
+    learning_step_us: f64,
+}
+
+/// One Hallway World episode, a row of `hallway_episodes.csv`.
+#[derive(Serialize)]
+struct HallwayRow {
+    schedule: Schedule,
+    episode: usize,
+    reward: f64,
+    duration_ms: Option<f64>,
+    end: Option<crate::env::EndReason>,
+}
+
+/// Writes `rows` as a CSV file with a header of their field names.
+fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
+    let fail = |e: csv::Error| Error::invalid(path.display().to_string(), e.to_string());
+    let mut w = csv::Writer::from_path(path).map_err(fail)?;
+    for row in rows {
+        w.serialize(row).map_err(fail)?;
+    }
+    w.flush().map_err(io(path))
 }
 
 /// Per schedule, its Hallway World episodes.

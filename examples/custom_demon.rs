@@ -5,7 +5,7 @@
 //!
 //! Run with `cargo run --release --example custom_demon`.
 
-use horde::horde::{Demon, Transition};
+use horde::horde::{Demon, Experience};
 use horde::learn::{Answer, StepSize};
 use horde::question::{Cumulant, Question, StateValue};
 use horde::workload::{self, Sensors};
@@ -25,7 +25,7 @@ impl Demon for MovingAverage {
     fn start(&mut self, _x: &[u32], observation: &[f64]) {
         self.value = observation[self.sensor];
     }
-    fn update(&mut self, t: &Transition<'_>) {
+    fn update(&mut self, t: &Experience<'_>) {
         self.value += self.rate * (t.observation[self.sensor] - self.value);
     }
     fn prediction(&self) -> f64 {

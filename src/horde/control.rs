@@ -7,7 +7,7 @@
 //! with respect to it ([`TargetPolicy::Control`](crate::question::TargetPolicy::Control))
 //! and an agent can act on it.
 
-use super::custom::{Demon, Transition};
+use super::custom::{Demon, Experience};
 use crate::error::{Error, Result};
 use crate::learn::{GqLambda, OffPolicySignals, StepSize};
 use crate::question::Target;
@@ -105,7 +105,7 @@ impl Demon for GqDemon {
         self.refresh(x);
     }
 
-    fn update(&mut self, t: &Transition<'_>) {
+    fn update(&mut self, t: &Experience<'_>) {
         // The horde refuses a step without the action when it holds a control demon.
         let Some(taken) = t.taken else { return };
         // rho_t from pi(.|S_t) under the current estimates (self.pi holds it).

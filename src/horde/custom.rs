@@ -18,7 +18,7 @@ use crate::question::ActionTaken;
 
 /// One step of experience, as every demon of a horde sees it.
 #[derive(Clone, Copy, Debug)]
-pub struct Transition<'a> {
+pub struct Experience<'a> {
     /// Active features x_t of S_t.
     pub x_t: &'a [u32],
     /// Active features x_{t+1} of S_{t+1}.
@@ -42,7 +42,7 @@ pub trait Demon: Send {
     fn start(&mut self, x: &[u32], observation: &[f64]);
 
     /// Learns from one transition.
-    fn update(&mut self, t: &Transition<'_>);
+    fn update(&mut self, t: &Experience<'_>);
 
     /// The prediction for the latest features, after the latest update.
     fn prediction(&self) -> f64;
@@ -196,7 +196,7 @@ impl Demon for PlainDemon {
         self.prediction = self.predict(x);
     }
 
-    fn update(&mut self, t: &Transition<'_>) {
+    fn update(&mut self, t: &Experience<'_>) {
         let (x_t, x_tp1, o) = (t.x_t, t.x_tp1, t.observation);
         let q = &self.spec.question;
         let gamma = if t.terminal {

@@ -29,7 +29,7 @@ pub use builder::HordeBuilder;
 #[cfg(feature = "experiments")]
 pub(crate) use columns::Columns;
 pub use control::{ControlSpec, GqDemon};
-pub use custom::{Demon, PlainDemon, Transition};
+pub use custom::{Demon, Experience, PlainDemon};
 pub use reference::ReferenceHorde;
 pub use rupee::RupeeParams;
 pub use stream::SensorPolicy;

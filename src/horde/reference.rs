@@ -4,7 +4,7 @@
 //! its speed is measured against. Nothing here is shared or parallel.
 
 use super::DemonSpec;
-use super::custom::{Demon, PlainDemon, Transition};
+use super::custom::{Demon, Experience, PlainDemon};
 use super::stream::{FeatureStream, check_signal};
 use crate::error::Result;
 use crate::features::FeatureMap;
@@ -79,7 +79,7 @@ impl ReferenceHorde {
             check_signal("lambda", owner, d.spec().answer.lambda.eval(observation))?;
             q.policy.ratio(&self.stream.observation, taken, None)?;
         }
-        let t = Transition {
+        let t = Experience {
             x_t: &self.stream.x,
             x_tp1: &self.stream.x_next,
             observation_t: &self.stream.observation,

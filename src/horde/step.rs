@@ -197,7 +197,7 @@ impl Horde {
             step: self.steps,
             ude_rate: self.ude_rate,
         };
-        let transition = Transition {
+        let experience = Experience {
             x_t: &self.stream.x,
             x_tp1: &self.stream.x_next,
             observation_t: &self.stream.observation,
@@ -215,7 +215,7 @@ impl Horde {
                 }
             }
             for (_, d) in custom.iter_mut() {
-                d.update(&transition);
+                d.update(&experience);
                 between();
             }
         } else if self.parallel {
@@ -230,7 +230,7 @@ impl Horde {
                     || {
                         custom
                             .par_iter_mut()
-                            .for_each(|(_, d)| d.update(&transition))
+                            .for_each(|(_, d)| d.update(&experience))
                     },
                 )
             };
@@ -244,7 +244,7 @@ impl Horde {
                 blocks.iter_mut().for_each(|b| b.step(&view, &input));
             }
             for (_, d) in custom.iter_mut() {
-                d.update(&transition);
+                d.update(&experience);
             }
         }
     }

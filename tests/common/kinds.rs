@@ -2,7 +2,7 @@
 
 use horde::checkpoint;
 use horde::features::{TileCoder, TileCoderBuilder, TileGroup};
-use horde::horde::{ControlSpec, Demon, PlainDemon, RupeeParams, SensorPolicy, Transition};
+use horde::horde::{ControlSpec, Demon, Experience, PlainDemon, RupeeParams, SensorPolicy};
 use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
@@ -24,7 +24,7 @@ impl Demon for Average {
     fn start(&mut self, _x: &[u32], observation: &[f64]) {
         self.value = observation[0];
     }
-    fn update(&mut self, t: &Transition<'_>) {
+    fn update(&mut self, t: &Experience<'_>) {
         self.seen += 1;
         self.value += 0.05 * (t.observation[0] - self.value);
     }
@@ -50,7 +50,7 @@ impl Demon for Forgetful {
     fn start(&mut self, x: &[u32], observation: &[f64]) {
         self.0.start(x, observation)
     }
-    fn update(&mut self, t: &Transition<'_>) {
+    fn update(&mut self, t: &Experience<'_>) {
         self.0.update(t)
     }
     fn prediction(&self) -> f64 {

@@ -213,7 +213,7 @@ fn a_demon_that_cannot_save_makes_the_save_fail_by_name_and_writes_nothing() {
 #[test]
 fn checkpoints_of_another_shape_or_other_demon_kinds_are_refused_and_leave_the_horde_untouched() {
     use crate::common::kinds::*;
-    use horde::horde::{Demon, PlainDemon, Transition};
+    use horde::horde::{Demon, Experience, PlainDemon};
     use horde::learn::{Answer, Learner, StepSize};
     use horde::question::{Cumulant, Question};
 
@@ -239,7 +239,7 @@ fn checkpoints_of_another_shape_or_other_demon_kinds_are_refused_and_leave_the_h
         fn start(&mut self, x: &[u32], o: &[f64]) {
             self.0.start(x, o)
         }
-        fn update(&mut self, t: &Transition<'_>) {
+        fn update(&mut self, t: &Experience<'_>) {
             self.0.update(t)
         }
         fn prediction(&self) -> f64 {

@@ -9,7 +9,9 @@ use std::panic::{AssertUnwindSafe, catch_unwind};
 use horde::Error;
 use horde::cli::{Parsed, parse};
 
-use crate::common::Lcg;
+use proptest::prelude::*;
+
+use crate::common::{Draw, Lcg, Tape};
 
 const COMMANDS: [&str; 8] = [
     "bench",
@@ -166,7 +168,7 @@ const WORDS: [&str; 27] = [
     "   ",
 ];
 
-fn value(rng: &mut Lcg, flag: &str) -> String {
+fn value(rng: &mut impl Draw, flag: &str) -> String {
     let numeric = !matches!(
         flag,
         "--demons-file"
@@ -183,41 +185,41 @@ fn value(rng: &mut Lcg, flag: &str) -> String {
             | "--schedule"
             | "--method"
     );
-    let pool: &[&str] = if numeric == (rng.next() < 0.7) {
+    let pool: &[&str] = if numeric == (rng.unit() < 0.7) {
         &NUMBERS
     } else {
         &WORDS
     };
-    let mut v = rng.pick(pool).to_string();
-    if rng.next() < 0.05 {
-        v = "9".repeat(1 + rng.below(400));
+    let mut v = rng.choose(pool).to_string();
+    if rng.unit() < 0.05 {
+        v = "9".repeat(1 + rng.index(400));
     }
     v
 }
 
-fn vector(rng: &mut Lcg) -> Vec<OsString> {
+fn vector(rng: &mut impl Draw) -> Vec<OsString> {
     let mut v: Vec<OsString> = vec!["horde".into()];
-    let roll = rng.next();
+    let roll = rng.unit();
     let command = if roll < 0.04 {
         None
     } else if roll < 0.08 {
-        Some(rng.pick(&["sail", "", "Bench", "--soak", "help"]))
+        Some(rng.choose(&["sail", "", "Bench", "--soak", "help"]))
     } else {
-        Some(rng.pick(&COMMANDS))
+        Some(rng.choose(&COMMANDS))
     };
     if let Some(c) = command {
         v.push(c.into());
     }
     let known = flags(command.unwrap_or("soak"));
-    for _ in 0..rng.below(6) {
-        let flag = if rng.next() < 0.85 {
-            rng.pick(known)
+    for _ in 0..rng.index(6) {
+        let flag = if rng.unit() < 0.85 {
+            rng.choose(known)
         } else {
-            rng.pick(&JUNK_FLAGS)
+            rng.choose(&JUNK_FLAGS)
         };
-        if rng.next() < 0.85 {
+        if rng.unit() < 0.85 {
             let val = value(rng, flag);
-            if rng.next() < 0.2 {
+            if rng.unit() < 0.2 {
                 v.push(format!("{flag}={val}").into());
             } else {
                 v.push(flag.into());
@@ -228,10 +230,10 @@ fn vector(rng: &mut Lcg) -> Vec<OsString> {
         }
     }
     // Mutations of the vector itself.
-    if v.len() > 1 && rng.next() < 0.3 {
-        for _ in 0..1 + rng.below(2) {
-            let k = 1 + rng.below(v.len() - 1);
-            match rng.below(4) {
+    if v.len() > 1 && rng.unit() < 0.3 {
+        for _ in 0..1 + rng.index(2) {
+            let k = 1 + rng.index(v.len() - 1);
+            match rng.index(4) {
                 0 => {
                     v.remove(k);
                 }
@@ -240,12 +242,12 @@ fn vector(rng: &mut Lcg) -> Vec<OsString> {
                     v.insert(k, t);
                 }
                 2 => {
-                    let j = 1 + rng.below(v.len() - 1);
+                    let j = 1 + rng.index(v.len() - 1);
                     v.swap(k, j);
                 }
                 _ => {
                     let s = v[k].to_string_lossy().into_owned();
-                    let cut = rng.below(s.len() + 1);
+                    let cut = rng.index(s.len() + 1);
                     v[k] = s.get(..cut).unwrap_or("").to_string().into();
                 }
             }
@@ -255,9 +257,9 @@ fn vector(rng: &mut Lcg) -> Vec<OsString> {
         }
     }
     #[cfg(unix)]
-    if rng.next() < 0.03 {
+    if rng.unit() < 0.03 {
         use std::os::unix::ffi::OsStringExt;
-        let k = 1 + rng.below(v.len());
+        let k = 1 + rng.index(v.len());
         v.insert(k, OsString::from_vec(vec![b'-', 0xff, 0xfe]));
     }
     v
@@ -285,36 +287,62 @@ fn names_an_argument(arg: &str, v: &[OsString]) -> bool {
     }
 }
 
+/// What `parse` made of a vector: run, printed (help or version) or refused.
+enum Outcome {
+    Run,
+    Printed,
+    Refused,
+}
+
+/// Parses `v`; a panic, an empty printout, a refusal that is not an
+/// argument error or that names nothing in `v` is an Err saying so.
+fn judge(v: &[OsString]) -> Result<Outcome, String> {
+    match catch_unwind(AssertUnwindSafe(|| parse(v.to_vec()))) {
+        Err(_) => Err(format!("panicked: {v:?}")),
+        Ok(Ok(Parsed::Run(_))) => Ok(Outcome::Run),
+        Ok(Ok(Parsed::Print(text))) if !text.is_empty() => Ok(Outcome::Printed),
+        Ok(Ok(Parsed::Print(_))) => Err(format!("printed nothing: {v:?}")),
+        Ok(Err(Error::Argument { arg, why })) if !why.is_empty() && names_an_argument(&arg, v) => {
+            Ok(Outcome::Refused)
+        }
+        Ok(Err(Error::Argument { arg, why })) => Err(format!(
+            "the refusal names '{arg}' ({why}), which is not in {v:?}"
+        )),
+        Ok(Err(other)) => Err(format!("not an argument error: {other} ({v:?})")),
+    }
+}
+
 #[test]
-fn random_and_mutated_argument_vectors_never_panic_and_every_refusal_names_an_argument() {
+fn random_argument_vectors_are_accepted_refused_and_printed() {
     let mut rng = Lcg(2026);
     let (mut accepted, mut refused, mut printed) = (0, 0, 0);
-    for i in 0..4_000 {
-        let v = vector(&mut rng);
-        let outcome = catch_unwind(AssertUnwindSafe(|| parse(v.clone())));
-        match outcome {
-            Err(_) => panic!("vector {i} panicked: {v:?}"),
-            Ok(Ok(Parsed::Run(_))) => accepted += 1,
-            Ok(Ok(Parsed::Print(text))) => {
-                assert!(!text.is_empty());
-                printed += 1;
-            }
-            Ok(Err(Error::Argument { arg, why })) => {
-                assert!(!why.is_empty(), "vector {i}: {v:?}");
-                assert!(
-                    names_an_argument(&arg, &v),
-                    "vector {i}: the refusal names '{arg}' ({why}), which is not in {v:?}"
-                );
-                refused += 1;
-            }
-            Ok(Err(other)) => panic!("vector {i}: not an argument error: {other} ({v:?})"),
+    for _ in 0..2_000 {
+        match judge(&vector(&mut rng)) {
+            Ok(Outcome::Run) => accepted += 1,
+            Ok(Outcome::Refused) => refused += 1,
+            Ok(Outcome::Printed) => printed += 1,
+            Err(why) => panic!("{why}"),
         }
     }
     println!("{accepted} accepted, {refused} refused, {printed} printed help or version");
     assert!(
-        accepted > 200 && refused > 1_000 && printed > 10,
+        accepted > 100 && refused > 500 && printed > 5,
         "{accepted} accepted, {refused} refused, {printed} printed help"
     );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 4_000, ..ProptestConfig::default() })]
+
+    #[test]
+    fn random_and_mutated_argument_vectors_never_panic_and_every_refusal_names_an_argument(
+        draws in prop::collection::vec(any::<u16>(), 0..48),
+    ) {
+        let v = vector(&mut Tape::new(draws));
+        if let Err(why) = judge(&v) {
+            return Err(TestCaseError::fail(why));
+        }
+    }
 }
 
 #[test]

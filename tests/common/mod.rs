@@ -51,3 +51,49 @@ impl Lcg {
         p.len() - 1
     }
 }
+
+/// A source of random choices for the input generators: a seeded [`Lcg`],
+/// or a [`Tape`] of draws that proptest supplies and shrinks (smaller draws
+/// pick earlier options and fewer repetitions, so a failure shrinks to a
+/// short input).
+pub trait Draw {
+    /// A uniform draw in [0, 1).
+    fn unit(&mut self) -> f64;
+
+    /// A uniform index in 0..n.
+    fn index(&mut self, n: usize) -> usize {
+        ((self.unit() * n as f64) as usize).min(n - 1)
+    }
+
+    /// A uniformly chosen item.
+    fn choose<T: Clone>(&mut self, items: &[T]) -> T {
+        items[self.index(items.len())].clone()
+    }
+}
+
+impl Draw for Lcg {
+    fn unit(&mut self) -> f64 {
+        self.next()
+    }
+}
+
+/// Draws read from a list; 0 once it is used up.
+pub struct Tape {
+    draws: Vec<u16>,
+    at: usize,
+}
+
+impl Tape {
+    /// A tape of `draws`, each read as draw / 65,536.
+    pub fn new(draws: Vec<u16>) -> Self {
+        Tape { draws, at: 0 }
+    }
+}
+
+impl Draw for Tape {
+    fn unit(&mut self) -> f64 {
+        let d = self.draws.get(self.at).copied().unwrap_or(0);
+        self.at += 1;
+        f64::from(d) / 65_536.0
+    }
+}

@@ -3,24 +3,15 @@
 //! the plain per-demon reference: every off-policy learner, both trace rules,
 //! every trace method, on 1 and 2 threads.
 
-use horde::features::{TileCoder, TileCoderBuilder, TileGroup};
 use horde::horde::TraceMethod;
 use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonId, DemonSpec, Horde, ReferenceHorde};
 
 use crate::common::Lcg;
+use crate::common::kinds::coder;
 
 const STEPS: usize = 1_500;
-
-fn coder() -> TileCoder {
-    TileCoderBuilder::new(3, 4)
-        .group(TileGroup::single(0, 0.0, 1.0, 6))
-        .group(TileGroup::joint(&[(1, 0.0, 1.0, 4), (2, 0.0, 1.0, 4)]))
-        .bias(true)
-        .build()
-        .unwrap()
-}
 
 /// pi(0 | o): a target that prefers action 0 where o[2] > 0.5.
 fn soft(o: &[f64], a: usize) -> f64 {

@@ -52,7 +52,7 @@ fn main() -> horde::Result<()> {
     let mut predictions = vec![0.0; gammas.len()];
     let mut read = |horde: &Horde, out: &mut Vec<u32>| {
         for (p, id) in predictions.iter_mut().zip(&ids) {
-            *p = horde.prediction(*id);
+            *p = horde.prediction(*id).unwrap_or(0.0); // the ids are this horde's
         }
         knowledge.active(&predictions, out);
     };

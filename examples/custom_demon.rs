@@ -73,9 +73,9 @@ fn main() -> horde::Result<()> {
         if t % 1_000 == 0 {
             println!(
                 "step {t:>5}: {:.3} (set-point error ahead), {:.3} (sensor 3 ahead), {:.3} (average of sensor 0)",
-                horde.prediction(far),
-                horde.prediction(near),
-                horde.prediction(average),
+                horde.prediction(far).unwrap(),
+                horde.prediction(near).unwrap(),
+                horde.prediction(average).unwrap(),
             );
         }
     }

@@ -36,7 +36,7 @@
 //! for t in 0..100 {
 //!     horde.step(&[(t as f64 * 0.1).sin() * 0.5 + 0.5], false).unwrap();
 //! }
-//! assert!(horde.prediction(id).is_finite());
+//! assert!(horde.prediction(id).is_some_and(f64::is_finite));
 //! ```
 //!
 //! ## Features

@@ -324,11 +324,15 @@ fn learn_log(
     let mut log = SensorLog::open(path, &LogColumns::of(preset))?;
     let mut writer = match &a.predictions {
         Some(out) => {
-            let ids: Vec<DemonId> = a
+            let ids = a
                 .predicted(preset, count)?
                 .into_iter()
-                .map(DemonId)
-                .collect();
+                .map(|k| {
+                    h.id(k).ok_or_else(|| {
+                        horde::Error::invalid("--predict", format!("demon {k} does not exist"))
+                    })
+                })
+                .collect::<horde::Result<Vec<DemonId>>>()?;
             Some((
                 out,
                 PredictionWriter::create(out, h, &ids, a.every)?,

@@ -285,7 +285,7 @@ pub fn mixed_horde(demons: usize, threads: usize) -> Result<Horde> {
     let soft = TargetPolicy::custom(|o, a| if (a == 0) == (o[1] > 0.5) { 0.8 } else { 0.2 });
     let targets = [TargetPolicy::Fixed(0), TargetPolicy::Fixed(1), soft];
     let greedy = TargetPolicy::Control {
-        demon: control.0,
+        demon: control.index(),
         target: Target::Greedy,
     };
     let mut monitors = Vec::new();

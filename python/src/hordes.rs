@@ -55,7 +55,8 @@ pub struct Horde {
     core: Mutex<CoreHorde>,
     custom: Option<CustomCumulants>,
     sensors: usize,
-    demons: usize,
+    /// Every demon's id, in order: the binding checks an index against them.
+    ids: Vec<DemonId>,
 }
 
 /// What a horde is built with beyond its features and demons.
@@ -175,7 +176,7 @@ impl Horde {
         let core = py.detach(move || builder.build()).map_err(raise)?;
         Ok(Horde {
             sensors: core.feature_map().sensors(),
-            demons: core.len(),
+            ids: core.ids().collect(),
             core: Mutex::new(core),
             custom,
         })
@@ -229,11 +230,11 @@ impl Horde {
 
     /// Checks a demon id.
     fn id(&self, id: i64) -> PyResult<DemonId> {
-        match usize::try_from(id) {
-            Ok(k) if k < self.demons => Ok(DemonId(k)),
-            _ => Err(PyValueError::new_err(format!(
+        match usize::try_from(id).ok().and_then(|k| self.ids.get(k)) {
+            Some(&id) => Ok(id),
+            None => Err(PyValueError::new_err(format!(
                 "demon {id} does not exist (the horde has demons 0 to {})",
-                self.demons.saturating_sub(1)
+                self.ids.len().saturating_sub(1)
             ))),
         }
     }
@@ -361,6 +362,7 @@ impl Horde {
             ude_rate,
         };
         let mut builder = options.apply(horde_builder(features)?)?;
+        let mut ids = Vec::with_capacity(entries.len());
         for (k, entry) in entries.iter().enumerate() {
             match entry {
                 Entry::Prediction(d) => {
@@ -377,12 +379,13 @@ impl Horde {
                     let question = Question::new(translation.cumulant(&d.cumulant), d.gamma)
                         .with_policy(translation.policy(&d.policy))
                         .with_terminal(translation.cumulant(&d.terminal));
-                    builder
+                    let id = builder
                         .add(DemonSpec::new(d.name.clone(), question, d.answer.clone()))
                         .map_err(raise)?;
+                    ids.push(id);
                 }
                 Entry::Control(c) => {
-                    builder
+                    let id = builder
                         .add_control(ControlSpec {
                             name: c.name.clone(),
                             cumulant: translation.cumulant(&c.cumulant),
@@ -394,12 +397,19 @@ impl Horde {
                             actions: c.actions,
                         })
                         .map_err(raise)?;
+                    ids.push(id);
                 }
             }
         }
         for id in rupee {
-            builder =
-                builder.monitor_rupee(DemonId(index(id, "rupee: demon")?), RupeeParams::default());
+            let k = index(id, "rupee: demon")?;
+            let Some(&demon) = ids.get(k) else {
+                return Err(PyValueError::new_err(format!(
+                    "rupee: demon {k} does not exist ({} demons)",
+                    ids.len()
+                )));
+            };
+            builder = builder.monitor_rupee(demon, RupeeParams::default());
         }
         let custom = match (custom_cumulant, custom_demons.is_empty()) {
             (None, true) => None,
@@ -586,7 +596,7 @@ impl Horde {
     /// One demon's prediction for the latest observation.
     fn prediction(&self, py: Python<'_>, demon: i64) -> PyResult<f64> {
         let id = self.id(demon)?;
-        self.with(py, |core| core.prediction(id))
+        self.with(py, |core| core.prediction(id).unwrap_or(f64::NAN))
     }
 
     /// A control demon's action values q(S, .) for the latest observation.
@@ -631,10 +641,9 @@ impl Horde {
 
     /// Every demon's UDE as one float64 array (NaN for unbatched demons).
     fn ude<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        let n = self.demons;
         let values = self.with(py, |core| {
-            (0..n)
-                .map(|k| core.diagnostics(DemonId(k)).map_or(f64::NAN, |d| d.ude))
+            core.ids()
+                .map(|id| core.diagnostics(id).map_or(f64::NAN, |d| d.ude))
                 .collect::<Vec<f64>>()
         })?;
         Ok(PyArray1::from_vec(py, values))
@@ -643,9 +652,9 @@ impl Horde {
     /// Which demons' TD errors turned NaN or infinite (they are frozen at
     /// their last finite weights until `reset_demon`), as one bool array.
     fn nonfinite<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray1<bool>>> {
-        let mut flags = vec![false; self.demons];
+        let mut flags = vec![false; self.ids.len()];
         for (id, _) in self.with(py, |core| core.nonfinite())? {
-            flags[id.0] = true;
+            flags[id.index()] = true;
         }
         Ok(PyArray1::from_vec(py, flags))
     }
@@ -684,16 +693,17 @@ impl Horde {
 
     /// Every demon's name, in id order.
     fn names(&self, py: Python<'_>) -> PyResult<Vec<String>> {
-        let n = self.demons;
         self.with(py, |core| {
-            (0..n).map(|k| core.name(DemonId(k)).to_string()).collect()
+            core.ids()
+                .map(|id| core.name(id).unwrap_or_default().to_string())
+                .collect()
         })
     }
 
     /// One demon's name.
     fn name(&self, py: Python<'_>, demon: i64) -> PyResult<String> {
         let id = self.id(demon)?;
-        self.with(py, |core| core.name(id).to_string())
+        self.with(py, |core| core.name(id).unwrap_or_default().to_string())
     }
 
     /// The trace-sharing groups of batched demons, in order of their first
@@ -780,14 +790,14 @@ impl Horde {
     }
 
     fn __len__(&self) -> usize {
-        self.demons
+        self.ids.len()
     }
 
     fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
         let (features, steps) = self.with(py, |core| (core.features(), core.steps()))?;
         Ok(format!(
             "Horde({} demons, {features} features, {} sensors, {steps} steps)",
-            self.demons, self.sensors
+            self.ids.len(), self.sensors
         ))
     }
 

@@ -147,7 +147,7 @@ impl PredictionWriter {
         let mut writer = csv::Writer::from_writer(BufWriter::new(file));
         let header = std::iter::once("row".to_string()).chain(
             ids.iter()
-                .map(|&id| format!("{}: {}", id.0, horde.name(id))),
+                .map(|&id| format!("{}: {}", id.0, horde.name(id).unwrap_or_default())),
         );
         writer
             .write_record(header)
@@ -173,7 +173,7 @@ impl PredictionWriter {
         for &id in &self.ids {
             use std::fmt::Write;
             self.cell.clear();
-            let _ = write!(self.cell, "{}", horde.prediction(id));
+            let _ = write!(self.cell, "{}", horde.prediction(id).unwrap_or(f64::NAN));
             self.writer
                 .write_field(&self.cell)
                 .map_err(|e| csv_error(&self.path, e))?;

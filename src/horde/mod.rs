@@ -89,7 +89,15 @@ impl DemonSpec {
 
 /// Index of a demon in its horde, in the order demons were added.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub struct DemonId(pub usize);
+pub struct DemonId(pub(crate) usize);
+
+impl DemonId {
+    /// The demon's index: its place in the order demons were added, and in
+    /// [`Horde::predictions`].
+    pub fn index(self) -> usize {
+        self.0
+    }
+}
 
 /// Where a demon's state lives.
 #[derive(Clone, Copy, Debug)]
@@ -196,9 +204,19 @@ impl Horde {
         self.steps
     }
 
-    /// A demon's name.
-    pub fn name(&self, id: DemonId) -> &str {
-        &self.names[id.0]
+    /// Every demon's id, in the order they were added.
+    pub fn ids(&self) -> impl Iterator<Item = DemonId> + use<> {
+        (0..self.len()).map(DemonId)
+    }
+
+    /// The id of the demon at `index` (None past the last demon).
+    pub fn id(&self, index: usize) -> Option<DemonId> {
+        (index < self.len()).then_some(DemonId(index))
+    }
+
+    /// A demon's name (None for an id of another, larger horde).
+    pub fn name(&self, id: DemonId) -> Option<&str> {
+        self.names.get(id.0).map(String::as_str)
     }
 
     /// Every demon's prediction for the latest observation, indexed by [`DemonId`].
@@ -206,9 +224,10 @@ impl Horde {
         &self.predictions
     }
 
-    /// One demon's prediction for the latest observation.
-    pub fn prediction(&self, id: DemonId) -> f64 {
-        self.predictions[id.0]
+    /// One demon's prediction for the latest observation (None for an id of
+    /// another, larger horde).
+    pub fn prediction(&self, id: DemonId) -> Option<f64> {
+        self.predictions.get(id.0).copied()
     }
 
     /// A control demon's action values q(S, .) for the latest observation.

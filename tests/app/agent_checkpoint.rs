@@ -2,7 +2,6 @@
 //! and the horde are saved together, and a resumed agent continues exactly as
 //! an uninterrupted one; a checkpoint of another agent is refused.
 
-use horde::DemonId;
 use horde::agent::{Agent, AgentParams};
 use horde::control::{ControlLearner, ControlParams, Policy, QLambda, SarsaLambda};
 use horde::env::{ARM_SENSORS, SyncEmergencyStop, SyncEmergencyStopParams};
@@ -66,7 +65,7 @@ fn weights(a: &Agent) -> (Vec<u64>, Vec<u64>) {
         .map(|w| w.to_bits())
         .collect();
     let h = (0..a.horde().len())
-        .flat_map(|i| a.horde().weights(DemonId(i)).unwrap())
+        .flat_map(|i| a.horde().weights(a.horde().id(i).unwrap()).unwrap())
         .map(f64::to_bits)
         .collect();
     (c, h)

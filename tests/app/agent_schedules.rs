@@ -2,7 +2,6 @@
 //! on the wall clock, learning the stop task, and accounting for every
 //! transition. Orders are checked on event logs, never on durations.
 
-use horde::DemonId;
 use horde::agent::{Agent, AgentParams};
 use horde::clock::Clock;
 use horde::control::{ControlLearner, ControlParams, Policy, SarsaLambda};
@@ -71,7 +70,7 @@ fn standard_and_reactive_sarsa_choose_the_same_actions_and_end_with_identical_we
             .map(|w| w.to_bits())
             .collect();
         let h: Vec<u64> = (0..300)
-            .flat_map(|i| a.horde().weights(DemonId(i)).unwrap())
+            .flat_map(|i| a.horde().weights(a.horde().id(i).unwrap()).unwrap())
             .map(f64::to_bits)
             .collect();
         (actions, w, h)

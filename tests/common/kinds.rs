@@ -6,7 +6,7 @@ use horde::horde::{ControlSpec, Demon, Experience, PlainDemon, RupeeParams, Sens
 use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
-use horde::{DemonId, DemonSpec, Horde};
+use horde::{DemonSpec, Horde};
 
 use super::Lcg;
 
@@ -127,7 +127,7 @@ pub fn every_kind_with(user: Box<dyn Demon>, policy: SensorPolicy) -> Horde {
     b.add(DemonSpec::new(
         "under the greedy policy",
         Question::new(Cumulant::Constant(1.0), 0.8).with_policy(TargetPolicy::Control {
-            demon: control.0,
+            demon: control.index(),
             target: Target::Greedy,
         }),
         Answer::gtd(0.3, a, StepSize::PerActive(0.01)),
@@ -182,13 +182,13 @@ pub fn average(name: &str) -> Box<dyn Demon> {
 pub fn bits(h: &Horde) -> Vec<u64> {
     let mut v: Vec<u64> = h.predictions().iter().map(|p| p.to_bits()).collect();
     for i in 0..h.len() {
-        if let Some(w) = h.weights(DemonId(i)) {
+        if let Some(w) = h.weights(h.id(i).unwrap()) {
             v.extend(w.iter().map(|w| w.to_bits()));
         }
-        if let Some(q) = h.action_values(DemonId(i)) {
+        if let Some(q) = h.action_values(h.id(i).unwrap()) {
             v.extend(q.iter().map(|q| q.to_bits()));
         }
     }
-    v.extend(h.rupee(DemonId(0)).map(f64::to_bits));
+    v.extend(h.rupee(h.id(0).unwrap()).map(f64::to_bits));
     v
 }

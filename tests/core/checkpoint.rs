@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use horde::workload::{self, Sensors};
-use horde::{DemonId, DemonSpec, Horde};
+use horde::{DemonSpec, Horde};
 
 fn dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("horde-checkpoint-{name}-{}", std::process::id()));
@@ -23,7 +23,12 @@ fn nexting(demons: usize) -> Horde {
 fn bits(h: &Horde) -> Vec<u64> {
     let mut v: Vec<u64> = h.predictions().iter().map(|p| p.to_bits()).collect();
     for i in (0..h.len()).step_by(17) {
-        v.extend(h.weights(DemonId(i)).unwrap().iter().map(|w| w.to_bits()));
+        v.extend(
+            h.weights(h.id(i).unwrap())
+                .unwrap()
+                .iter()
+                .map(|w| w.to_bits()),
+        );
     }
     v
 }

@@ -9,7 +9,7 @@ use horde::horde::{ControlSpec, RupeeParams, TraceMethod};
 use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::Target;
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
-use horde::{DemonId, DemonSpec, Horde};
+use horde::{DemonSpec, Horde};
 
 use crate::common::{Lcg, kinds};
 
@@ -162,7 +162,7 @@ fn build(r: &Recipe) -> Horde {
                     .unwrap()
                 });
                 let greedy = TargetPolicy::Control {
-                    demon: id.0,
+                    demon: id.index(),
                     target: Target::Greedy,
                 };
                 b.add(spec(
@@ -182,8 +182,7 @@ fn build(r: &Recipe) -> Horde {
 /// Everything a horde shows, as bits.
 fn bits(h: &Horde) -> Vec<u64> {
     let mut v: Vec<u64> = h.predictions().iter().map(|p| p.to_bits()).collect();
-    for i in 0..h.len() {
-        let id = DemonId(i);
+    for id in h.ids() {
         v.extend(h.weights(id).into_iter().flatten().map(f64::to_bits));
         v.extend(
             h.action_values(id)

@@ -73,8 +73,19 @@ fn horde(learner: Learner, method: TraceMethod, bad: Option<Cumulant>, alpha: f6
     b.build().unwrap()
 }
 
-const GOOD: DemonId = DemonId(0);
-const BAD: DemonId = DemonId(1);
+/// The healthy demon's index, and the bad one's.
+const GOOD: usize = 0;
+const BAD: usize = 1;
+
+/// Demon `k` of `h`.
+fn id(h: &Horde, k: usize) -> DemonId {
+    h.id(k).unwrap()
+}
+
+/// Demon `k`'s prediction.
+fn prediction(h: &Horde, k: usize) -> f64 {
+    h.prediction(id(h, k)).unwrap()
+}
 
 /// Observation t of a seeded stream; sensor 3 holds `signal`.
 fn observation(rng: &mut Lcg, signal: f64) -> [f64; 4] {
@@ -91,7 +102,7 @@ fn bits(w: &[f64]) -> Vec<u64> {
 
 /// The bad demon's weights where the horde shows them (batched demons).
 fn weights(h: &Horde) -> Option<Vec<f64>> {
-    h.weights(BAD)
+    h.weights(id(h, BAD))
 }
 
 #[test]
@@ -121,13 +132,13 @@ fn a_nan_cumulant_for_one_step_freezes_only_its_demon_for_every_learner_and_meth
                 twin.step(&o, end).unwrap();
                 // The healthy demon never notices.
                 assert_eq!(
-                    h.prediction(GOOD).to_bits(),
-                    twin.prediction(GOOD).to_bits(),
+                    prediction(&h, GOOD).to_bits(),
+                    prediction(&twin, GOOD).to_bits(),
                     "{what}: step {t}"
                 );
             }
-            assert_eq!(h.nonfinite(), vec![(BAD, NAN_AT)], "{what}");
-            assert!(h.prediction(BAD).is_finite(), "{what}");
+            assert_eq!(h.nonfinite(), vec![(id(&h, BAD), NAN_AT)], "{what}");
+            assert!(prediction(&h, BAD).is_finite(), "{what}");
             if let (Some(before), Some(frozen)) = (before, frozen) {
                 let after = weights(&h).unwrap();
                 assert!(finite(&after), "{what}: non-finite weights");
@@ -145,19 +156,19 @@ fn a_nan_cumulant_for_one_step_freezes_only_its_demon_for_every_learner_and_meth
                         "{what}: {b} -> {f}"
                     );
                 }
-                let d = h.diagnostics(BAD).unwrap();
+                let d = h.diagnostics(id(&h, BAD)).unwrap();
                 assert!(
                     d.ude.is_finite() && d.nonfinite_since == Some(NAN_AT),
                     "{what}"
                 );
             }
             if monitored(learner) {
-                assert!(h.rupee(BAD).unwrap().is_finite(), "{what}: RUPEE");
+                assert!(h.rupee(id(&h, BAD)).unwrap().is_finite(), "{what}: RUPEE");
             }
             if learner == Learner::Autostep {
                 continue; // user-written and Autostep demons cannot be reset
             }
-            h.reset(BAD).unwrap();
+            h.reset(id(&h, BAD)).unwrap();
             assert!(h.nonfinite().is_empty(), "{what}");
             assert!(weights(&h).unwrap().iter().all(|&w| w == 0.0), "{what}");
             for _ in 0..300 {
@@ -169,13 +180,13 @@ fn a_nan_cumulant_for_one_step_freezes_only_its_demon_for_every_learner_and_meth
                 "{what}: no learning"
             );
             assert!(
-                h.prediction(BAD).is_finite() && h.nonfinite().is_empty(),
+                prediction(&h, BAD).is_finite() && h.nonfinite().is_empty(),
                 "{what}"
             );
-            let d = h.diagnostics(BAD).unwrap();
+            let d = h.diagnostics(id(&h, BAD)).unwrap();
             assert!(d.ude.is_finite() && d.delta_sd > 0.0, "{what}: UDE {d:?}");
             if monitored(learner) {
-                let r = h.rupee(BAD).unwrap();
+                let r = h.rupee(id(&h, BAD)).unwrap();
                 assert!(r.is_finite() && r > 0.0, "{what}: RUPEE {r} after reset");
             }
         }
@@ -198,7 +209,7 @@ fn freezes_at_finite_weights(
     while t < steps && frozen.is_none() {
         h.step(&observation(&mut rng, signal(t)), false).unwrap();
         frozen = h.nonfinite().first().map(|&(id, at)| {
-            assert_eq!(id, BAD, "{what}: the healthy demon froze");
+            assert_eq!(id.index(), BAD, "{what}: the healthy demon froze");
             at
         });
         t += 1;
@@ -209,8 +220,8 @@ fn freezes_at_finite_weights(
         h.step(&observation(&mut rng, signal(t + k)), false)
             .unwrap();
     }
-    assert!(h.prediction(BAD).is_finite(), "{what}: prediction");
-    assert!(h.prediction(GOOD).is_finite(), "{what}: the healthy demon");
+    assert!(prediction(h, BAD).is_finite(), "{what}: prediction");
+    assert!(prediction(h, GOOD).is_finite(), "{what}: the healthy demon");
     if let Some(then) = then {
         let now = weights(h).unwrap();
         assert!(finite(&now), "{what}: a stored weight is not finite");
@@ -293,7 +304,7 @@ fn a_control_demon_with_a_nan_reward_freezes_and_the_others_do_not() {
     assert_eq!(h.nonfinite(), vec![(control, 100)]);
     let q = h.action_values(control).unwrap();
     assert!(finite(q) && finite(&before));
-    assert!(h.prediction(GOOD).is_finite());
+    assert!(prediction(&h, GOOD).is_finite());
 }
 
 #[test]

@@ -147,7 +147,7 @@ fn a_demon_on_a_constant_cumulant_converges_to_c_over_one_minus_gamma() {
         for (k, gamma) in [0.0, 0.5, 0.9].into_iter().enumerate() {
             let want = 2.0 / (1.0 - gamma);
             let e = &mut worst[k][row.row as usize * 10 / rows];
-            *e = e.max((h.prediction(DemonId(k)) - want).abs() / want);
+            *e = e.max((h.prediction(h.id(k).unwrap()).unwrap() - want).abs() / want);
         }
         Ok(())
     })
@@ -219,7 +219,7 @@ fn the_evaluation_matches_a_brute_force_sum_over_the_log() {
     .unwrap();
     let mut h = horde_of(&preset);
     let pred_path = d.join("predictions.csv");
-    let ids: Vec<DemonId> = (0..h.len()).map(DemonId).collect();
+    let ids: Vec<DemonId> = h.ids().collect();
     let mut w = PredictionWriter::create(&pred_path, &h, &ids, 3).unwrap();
     let mut log = SensorLog::open(&log_path, &columns).unwrap();
     learn_from_log(&mut h, &mut log, None, |h, row| w.record(row, h)).unwrap();
@@ -436,8 +436,11 @@ fn a_resumed_pass_skips_the_rows_the_checkpoint_took_in_and_a_short_log_is_refus
     assert_eq!(rows, (20..50).collect::<Vec<u64>>());
     for k in 0..whole.len() {
         assert_eq!(
-            whole.prediction(DemonId(k)).to_bits(),
-            resumed.prediction(DemonId(k)).to_bits()
+            whole.prediction(whole.id(k).unwrap()).unwrap().to_bits(),
+            resumed
+                .prediction(resumed.id(k).unwrap())
+                .unwrap()
+                .to_bits()
         );
     }
 

@@ -153,14 +153,14 @@ fn a_non_finite_demon_is_flagged_and_leaves_the_others_untouched() {
             .all(|(a, b)| a.to_bits() == b.to_bits()),
         "the frozen demon's weights stay exactly as they were"
     );
-    assert!(with.prediction(bad).is_finite());
+    assert!(with.prediction(bad).unwrap().is_finite());
     with.reset(bad).unwrap();
     assert!(with.nonfinite().is_empty());
     assert!(with.weights(bad).unwrap().iter().all(|&x| x == 0.0));
     for &id in &ids {
         assert_eq!(
-            with.prediction(id).to_bits(),
-            without.prediction(id).to_bits()
+            with.prediction(id).unwrap().to_bits(),
+            without.prediction(id).unwrap().to_bits()
         );
         assert!(with.diagnostics(id).unwrap().nonfinite_since.is_none());
     }

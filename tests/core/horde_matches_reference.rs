@@ -191,7 +191,7 @@ fn run_with(method: TraceMethod, block: usize, threads: usize, off_policy: bool,
     }
     assert!(episodes > 10 || end_p == 0.0);
     for (i, d) in slow.demons().iter().enumerate() {
-        let w = fast.weights(horde::DemonId(i)).unwrap();
+        let w = fast.weights(fast.id(i).unwrap()).unwrap();
         for (j, (&a, &b)) in w.iter().zip(d.weights()).enumerate() {
             assert!(
                 close(a, b, 1e-5),
@@ -322,7 +322,7 @@ fn a_growing_off_policy_trace_closes_epochs_upwards_and_matches_reference() {
     }
     assert!(longest >= 8, "some runs of ratio 2 grow the trace past 16");
     for (i, d) in slow.demons().iter().enumerate() {
-        let w = fast.weights(horde::DemonId(i)).unwrap();
+        let w = fast.weights(fast.id(i).unwrap()).unwrap();
         for (j, (&a, &b)) in w.iter().zip(d.weights()).enumerate() {
             assert!(
                 close(a, b, 1e-5),

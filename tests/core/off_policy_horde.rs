@@ -82,7 +82,10 @@ fn off_policy_demon_whose_target_is_the_behaviour_equals_the_on_policy_demon_bit
         if terminal {
             h.start(&[0.0]).unwrap();
         }
-        assert_eq!(h.prediction(on).to_bits(), h.prediction(off).to_bits());
+        assert_eq!(
+            h.prediction(on).unwrap().to_bits(),
+            h.prediction(off).unwrap().to_bits()
+        );
     });
     let (w_on, w_off) = (h.weights(on).unwrap(), h.weights(off).unwrap());
     assert!(
@@ -109,7 +112,7 @@ fn a_control_demon_and_demons_greedy_in_it_learn_the_optimal_values_of_a_chain()
         })
         .unwrap();
     let greedy = TargetPolicy::Control {
-        demon: control.0,
+        demon: control.index(),
         target: Target::Greedy,
     };
     // State values of the greedy policy, learned off-policy by GTD(lambda) ...
@@ -180,7 +183,7 @@ fn a_control_demon_and_demons_greedy_in_it_learn_the_optimal_values_of_a_chain()
         );
     }
     // The random-behaviour demons agree with each other roughly (both on-policy).
-    let (v, a) = (h.weights(random).unwrap(), h.prediction(auto));
+    let (v, a) = (h.weights(random).unwrap(), h.prediction(auto).unwrap());
     assert!(v.iter().all(|x| x.is_finite()) && a.is_finite());
 }
 
@@ -201,7 +204,10 @@ fn autostep_demons_in_a_horde_match_the_plain_reference() {
     walk(&mut rng, 5_000, |taken, s, terminal| {
         h.step_after(taken, &[s], terminal).unwrap();
         r.step_after(taken, &[s], terminal).unwrap();
-        assert_eq!(h.prediction(id).to_bits(), r.predictions()[0].to_bits());
+        assert_eq!(
+            h.prediction(id).unwrap().to_bits(),
+            r.predictions()[0].to_bits()
+        );
     });
 }
 
@@ -226,7 +232,7 @@ fn bad_off_policy_input_is_refused_without_learning() {
     let err = h.step_after(bad, &[1.0], false).unwrap_err().to_string();
     assert!(err.contains("behaviour probability"), "{err}");
     assert_eq!(h.steps(), 0);
-    assert_eq!(h.prediction(d), 0.0);
+    assert_eq!(h.prediction(d).unwrap(), 0.0);
     // True online TD(lambda) is on-policy only; a policy greedy in a missing control demon is refused.
     let mut b = Horde::builder(features());
     let e = b

@@ -6,7 +6,7 @@
 use horde::horde::TraceMethod;
 use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::{ActionTaken, Cumulant, Question, StateValue, TargetPolicy};
-use horde::{DemonId, DemonSpec, Horde, ReferenceHorde};
+use horde::{DemonSpec, Horde, ReferenceHorde};
 
 use crate::common::Lcg;
 use crate::common::kinds::coder;
@@ -113,7 +113,7 @@ fn against_reference(learner: Learner, method: TraceMethod) -> f64 {
         compare(horde.predictions(), reference.predictions());
     }
     for (i, d) in reference.demons().iter().enumerate() {
-        let w = horde.weights(DemonId(i)).unwrap();
+        let w = horde.weights(horde.id(i).unwrap()).unwrap();
         compare(&w, d.weights());
     }
     worst

@@ -3,7 +3,7 @@
 
 use horde::horde::SensorPolicy;
 use horde::question::ActionTaken;
-use horde::{DemonId, Error, Horde};
+use horde::{Error, Horde};
 
 use crate::common::Lcg;
 use crate::common::kinds::bits;
@@ -78,7 +78,7 @@ fn with_the_skip_policy_nan_observations_leave_weights_finite_and_equal_to_those
     assert!(skipping.nonfinite().is_empty());
     assert!(skipping.predictions().iter().all(|p| p.is_finite()));
     for i in 0..skipping.len() {
-        if let Some(w) = skipping.weights(DemonId(i)) {
+        if let Some(w) = skipping.weights(skipping.id(i).unwrap()) {
             assert!(w.iter().all(|w| w.is_finite()), "demon {i}");
         }
     }

@@ -1,9 +1,9 @@
 //! One horde gives bit-identical predictions and weights on 1 and on 2 threads:
 //! every block's arithmetic is fixed, so scheduling cannot change a number.
 
+use horde::Horde;
 use horde::horde::{PlainDemon, TraceMethod};
 use horde::workload::{self, Sensors};
-use horde::{DemonId, Horde};
 
 fn run(threads: usize, method: TraceMethod) -> (Vec<u64>, Vec<u64>) {
     let specs = workload::demons(2_400, 3);
@@ -29,7 +29,7 @@ fn run(threads: usize, method: TraceMethod) -> (Vec<u64>, Vec<u64>) {
     let predictions = h.predictions().iter().map(|v| v.to_bits()).collect();
     let weights = (0..specs.len())
         .step_by(7)
-        .flat_map(|i| h.weights(DemonId(i)).unwrap())
+        .flat_map(|i| h.weights(h.id(i).unwrap()).unwrap())
         .map(f64::to_bits)
         .collect();
     (predictions, weights)

@@ -359,7 +359,7 @@ fn horde_gap(seed: u64, method: TraceMethod, params: impl Fn(&mut Lcg) -> Params
                 );
             }
             let v = dot(expected, &pool.features[s]);
-            let prediction = h.prediction(id);
+            let prediction = h.prediction(id).unwrap();
             worst = worst.max((prediction - v).abs() / v.abs().max(1.0));
             assert!(
                 close(prediction, v),

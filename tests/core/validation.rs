@@ -150,6 +150,14 @@ fn builder_parameters_out_of_range_are_refused_by_name() {
         b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
         b
     };
+    // The id of demon k of another builder: ids cannot be made up.
+    let id_of = |k: usize| {
+        let mut b = Horde::builder(coder());
+        let ids: Vec<_> = (0..=k)
+            .map(|_| b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap())
+            .collect();
+        ids[k]
+    };
     let cases: Vec<(HordeBuilder, &str)> = vec![
         (one().threads(0), "threads"),
         (one().block_demons(0), "block_demons"),
@@ -176,7 +184,7 @@ fn builder_parameters_out_of_range_are_refused_by_name() {
         ),
         (
             one().monitor_rupee(
-                horde::DemonId(0),
+                id_of(0),
                 RupeeParams {
                     alpha_scale: f64::NAN,
                     beta0: 0.01,
@@ -186,7 +194,7 @@ fn builder_parameters_out_of_range_are_refused_by_name() {
         ),
         (
             one().monitor_rupee(
-                horde::DemonId(0),
+                id_of(0),
                 RupeeParams {
                     alpha_scale: 1.0,
                     beta0: 2.0,
@@ -195,7 +203,7 @@ fn builder_parameters_out_of_range_are_refused_by_name() {
             "beta0",
         ),
         (
-            one().monitor_rupee(horde::DemonId(7), RupeeParams::default()),
+            one().monitor_rupee(id_of(7), RupeeParams::default()),
             "rupee for demon 7",
         ),
     ];
@@ -293,7 +301,7 @@ fn control_demon_and_target_policy_parameters_are_refused_by_name() {
     b.add(DemonSpec::new(
         "greedy in a prediction",
         Question::new(Cumulant::Sensor(0), 0.9).with_policy(TargetPolicy::Control {
-            demon: plain.0,
+            demon: plain.index(),
             target: Target::Greedy,
         }),
         Answer::gtd(0.5, StepSize::Fixed(0.1), StepSize::Fixed(0.01)),
@@ -523,4 +531,27 @@ fn a_column_order_that_is_not_a_permutation_is_refused_when_the_horde_is_built()
     let mut b = Horde::builder(Broken(vec![0], Some(vec![3, 1, 0, 2, 7, 6, 5, 4])));
     b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
     assert!(b.build().is_ok(), "a permutation is taken");
+}
+
+#[test]
+fn an_id_of_another_larger_horde_is_refused_not_a_panic() {
+    let build = |n: usize| {
+        let mut b = Horde::builder(coder());
+        for _ in 0..n {
+            b.add(td("d", Cumulant::Sensor(0), 0.9, 0.9, 0.1)).unwrap();
+        }
+        b.build().unwrap()
+    };
+    let (mut small, large) = (build(1), build(3));
+    let foreign = large.id(2).unwrap();
+    assert!(small.id(1).is_none());
+    assert_eq!(small.ids().count(), 1);
+    assert!(small.prediction(foreign).is_none());
+    assert!(small.name(foreign).is_none());
+    assert!(small.weights(foreign).is_none());
+    assert!(small.diagnostics(foreign).is_none());
+    assert!(small.action_values(foreign).is_none());
+    assert!(small.rupee(foreign).is_none());
+    let e = small.reset(foreign).unwrap_err().to_string();
+    assert!(e.contains("demon 2"), "{e}");
 }

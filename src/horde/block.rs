@@ -13,7 +13,7 @@ use super::group::GroupView;
 pub(crate) use super::group::Member;
 use super::gtd::Gtd;
 use super::kernels;
-use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, slot};
+use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
 
@@ -452,7 +452,7 @@ impl Block {
 impl Block {
     /// Sets the bounds from the weights and rows as they are (after a load).
     pub(crate) fn measure_bounds(&mut self) {
-        self.w_max = max_abs(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs(&g.h)));
+        self.w_max = max_abs32(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs32(&g.h)));
         self.r_max = max_abs(&self.r);
     }
 }

@@ -5,7 +5,7 @@ use super::block::{Block, Member, StepInput, checked};
 use super::columns::Columns;
 use super::group::GroupView;
 use super::kernels;
-use super::trace::max_abs;
+use super::trace::max_abs32;
 use crate::learn::StepSize;
 
 /// A GTD(lambda) block's secondary weights and the buffers of its step.
@@ -80,8 +80,8 @@ impl Block {
         }
         // One bound covers W and H: the larger of the two arrays' changes.
         let trace = plan.a_max;
-        let change = (trace * max_abs(&self.a32) + max_abs(&gtd.w_next))
-            .max(trace * max_abs(&gtd.h_trace) + max_abs(&gtd.h_now));
+        let change = (trace * max_abs32(&self.a32) + max_abs32(&gtd.w_next))
+            .max(trace * max_abs32(&gtd.h_trace) + max_abs32(&gtd.h_now));
         let mut bad = checked(&mut self.w_max, &mut self.bad, change);
         let a32 = &self.a32;
         kernels::axpy(

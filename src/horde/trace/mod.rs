@@ -20,15 +20,30 @@ mod direct;
 pub(crate) use deferred::{EPOCHS, EpochTrace, Folds, MAX_CLOSED, slot};
 pub(crate) use direct::SparseTrace;
 
-/// The largest magnitude in `v`, infinite if any is NaN (written to vectorise).
-pub(crate) fn max_abs<T: Copy + Into<f64>>(v: &[T]) -> f64 {
-    let (mut m, mut nan) = (0.0f64, false);
-    for &x in v {
-        let a = x.into().abs();
-        m = if a > m { a } else { m };
-        nan |= a.is_nan();
+/// The largest magnitude in `v`, infinite if any is NaN. The magnitudes of
+/// IEEE floats order as their bit patterns without the sign, and NaN's lie
+/// above infinity's, so this is an integer maximum, which vectorises.
+pub(crate) fn max_abs(v: &[f64]) -> f64 {
+    let m = v
+        .iter()
+        .fold(0, |m: u64, x| m.max(x.to_bits() & !(1 << 63)));
+    if m > f64::INFINITY.to_bits() {
+        f64::INFINITY
+    } else {
+        f64::from_bits(m)
     }
-    if nan { f64::INFINITY } else { m }
+}
+
+/// [`max_abs`] of f32 values.
+pub(crate) fn max_abs32(v: &[f32]) -> f64 {
+    let m = v
+        .iter()
+        .fold(0, |m: u32, x| m.max(x.to_bits() & !(1 << 31)));
+    if m > f32::INFINITY.to_bits() {
+        f64::INFINITY
+    } else {
+        f64::from(f32::from_bits(m))
+    }
 }
 
 use crate::question::StateValue;
@@ -218,8 +233,8 @@ impl Shared {
                 rebase_below,
             } => step.deferred(epochs, plan, *rebase_below),
         }
-        plan.a_max = max_abs(&plan.a);
-        plan.b_max = max_abs(&plan.b);
+        plan.a_max = max_abs32(&plan.a);
+        plan.b_max = max_abs32(&plan.b);
         plan.fold_max = max_abs(&plan.fold_a);
     }
 }
@@ -298,5 +313,23 @@ pub(crate) fn merge_cols(
         if ix == j {
             b += 1;
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{max_abs, max_abs32};
+
+    #[test]
+    fn the_largest_magnitude_is_an_integer_maximum_and_nan_is_infinite() {
+        assert_eq!(max_abs(&[]), 0.0);
+        assert_eq!(max_abs(&[-3.0, 2.0, -0.0]), 3.0);
+        assert_eq!(max_abs(&[1e-310, -1e-320]), 1e-310);
+        assert_eq!(max_abs(&[1.0, f64::NEG_INFINITY]), f64::INFINITY);
+        assert_eq!(max_abs(&[1.0, f64::NAN, 2.0]), f64::INFINITY);
+        assert_eq!(max_abs32(&[-7.5, 2.0]), 7.5);
+        assert_eq!(max_abs32(&[f32::MAX, -f32::MAX]), f64::from(f32::MAX));
+        assert_eq!(max_abs32(&[f32::NAN]), f64::INFINITY);
+        assert_eq!(max_abs32(&[-f32::NAN, 0.0]), f64::INFINITY);
     }
 }

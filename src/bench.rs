@@ -12,7 +12,10 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::horde::{Horde, ReferenceHorde, TraceMethod};
+use crate::horde::{Horde, PhaseMeans, ReferenceHorde, StepPhases, TraceMethod};
+
+/// Steps of the pass timed part by part.
+const PHASE_STEPS: usize = 500;
 use crate::system::{peak_resident_bytes, reset_peak_resident};
 use crate::workload;
 
@@ -99,6 +102,14 @@ pub struct BenchReport {
     pub speedup_vs_baseline: f64,
     /// Bytes of weights the horde holds.
     pub weight_bytes: usize,
+    /// Where a step goes, in mean microseconds per step of a pass timed part
+    /// by part on one thread (tile coding, planning, epoch bookkeeping, pass 1,
+    /// per-demon work, pass 2, other demons and monitors).
+    pub phases: PhaseMeans,
+    /// Median step less the timed pass's step divided by the threads the step
+    /// runs on: the cost of handing the blocks to the threads (negative when
+    /// the parallel step beats ideal scaling of the timed one, which reads clocks).
+    pub dispatch_us: f64,
     /// Peak resident memory of the process while the horde was built and run
     /// (before the bandwidth buffer; Linux, 0 elsewhere).
     pub peak_resident_bytes: u64,
@@ -215,6 +226,15 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .sum::<f64>()
         / demons_total.max(1) as f64;
     let peak = peak_resident_bytes();
+    // Where a step goes: a separate pass of the same horde, timed part by part
+    // on this thread; what the parallel step costs beyond dividing that by
+    // the threads it runs on is the dispatch.
+    let phases = StepPhases::default();
+    for _ in 0..opts.steps.min(PHASE_STEPS) {
+        horde.step_timed(sensors.step(), false, &phases)?;
+    }
+    let phases = phases.means();
+    let dispatch_us = median * 1e6 - phases.total_us / horde.threads_in_step() as f64;
     drop(horde);
     drop(exact);
     let samples = (opts.steps * opts.demons) as f64;
@@ -259,6 +279,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         weight_bytes,
         peak_resident_bytes: peak,
         truncation_error,
+        phases,
+        dispatch_us,
     })
 }
 
@@ -365,6 +387,28 @@ impl BenchReport {
             &mut s,
             "bound ratio",
             format!("{:.2} (1 = memory floor)", self.bound_ratio),
+        );
+        let p = &self.phases;
+        row(
+            &mut s,
+            "where a step goes (1 thread)",
+            format!(
+                "coding {:.1}, planning {:.1}, epochs {:.1}, pass 1 {:.1}, per demon {:.1}, pass 2 {:.1}, others {:.1}, rest {:.1} of {:.1} us",
+                p.coding_us,
+                p.planning_us,
+                p.epochs_us,
+                p.pass1_us,
+                p.per_demon_us,
+                p.pass2_us,
+                p.others_us,
+                p.rest_us,
+                p.total_us
+            ),
+        );
+        row(
+            &mut s,
+            "thread dispatch",
+            format!("{:.1} us", self.dispatch_us),
         );
         if let Some(e) = &self.truncation_error {
             row(

@@ -81,6 +81,24 @@ pub(crate) fn checked<'a>(
     }
 }
 
+impl StepInput<'_> {
+    /// A clock for a timed pass (None otherwise: the step reads no clock).
+    pub(crate) fn clock(&self) -> Option<std::time::Instant> {
+        self.phases.map(|_| std::time::Instant::now())
+    }
+
+    /// In a timed pass, adds the time since `clock` to `part` and restarts it.
+    pub(crate) fn lap(
+        &self,
+        clock: &mut Option<std::time::Instant>,
+        part: fn(&super::StepPhases) -> &std::sync::atomic::AtomicU64,
+    ) {
+        if let (Some(phases), Some(since)) = (self.phases, clock.as_mut()) {
+            phases.lap(since, part);
+        }
+    }
+}
+
 /// Everything a block reads during a step.
 pub(crate) struct StepInput<'a> {
     /// x_t, as weight columns.
@@ -95,6 +113,8 @@ pub(crate) struct StepInput<'a> {
     pub step: u64,
     /// Rate of the UDE averages.
     pub ude_rate: f64,
+    /// Where to add the time of each part of the step (a timed pass only).
+    pub phases: Option<&'a super::StepPhases>,
 }
 
 impl Block {
@@ -324,13 +344,16 @@ impl Block {
         }
         let plan = view.plan;
         let deferred = view.epochs.is_some();
+        let mut clock = input.clock();
         if deferred {
             self.catch_up(&plan.evict);
             self.close_epoch(&plan.cut);
             self.catch_up(&plan.lazy);
             self.freeze_bad(input.step);
+            input.lap(&mut clock, |p| &p.epochs);
         }
         self.sum_columns(input.x_next);
+        input.lap(&mut clock, |p| &p.pass1);
         let dutch = view.learner == Learner::TrueOnline;
         // The largest |A_i|, |B_i| and |S_i| (all finite here), for the write's bound.
         let (mut a_max, mut b_max, mut s_max) = (0.0f64, 0.0f64, 0.0f64);
@@ -371,6 +394,7 @@ impl Block {
             }
             a_max = s_max;
         }
+        input.lap(&mut clock, |p| &p.per_demon);
         let change = plan.a_max * a_max + plan.b_max * b_max;
         let bad = checked(&mut self.w_max, &mut self.bad, change);
         if plan.b.is_empty() {
@@ -396,8 +420,10 @@ impl Block {
                 &self.s,
                 bad,
             );
+            input.lap(&mut clock, |p| &p.pass2);
             self.close_epoch(&plan.close);
         }
+        input.lap(&mut clock, |p| &p.pass2);
         self.freeze_bad(input.step);
         if let Some(epochs) = view.epochs.filter(|_| self.froze) {
             self.froze = false;
@@ -407,6 +433,7 @@ impl Block {
                 }
             }
         }
+        input.lap(&mut clock, |p| &p.epochs);
     }
 
     /// The part of demon i's weight on column j that the deferred trace

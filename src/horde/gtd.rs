@@ -54,10 +54,12 @@ impl Block {
             .expect("a GTD(lambda) block keeps its secondary weights");
         let plan = view.plan;
         let len = self.len;
+        let mut clock = input.clock();
         // e_t . h_i over the trace's columns, h_i . x_{t+1}, then w_i . x_{t+1}.
         kernels::sum_weighted(&gtd.h, len, &plan.cols, &plan.a, &mut gtd.eh, &mut self.a32);
         kernels::sum_columns(&gtd.h, len, input.x_next, &mut gtd.h_next, &mut self.a32);
         kernels::sum_columns(&self.w, len, input.x_next, &mut self.acc, &mut self.a32);
+        input.lap(&mut clock, |p| &p.pass1);
         let correction = view.sig.gamma * (1.0 - view.sig.lambda);
         for i in 0..len {
             let v_next = self.acc[i];
@@ -78,6 +80,7 @@ impl Block {
             gtd.h_trace[i] = c as f32;
             gtd.h_now[i] = d as f32;
         }
+        input.lap(&mut clock, |p| &p.per_demon);
         // One bound covers W and H: the larger of the two arrays' changes.
         let trace = plan.a_max;
         let change = (trace * max_abs32(&self.a32) + max_abs32(&gtd.w_next))
@@ -110,5 +113,6 @@ impl Block {
         kernels::add(&mut gtd.h, len, input.x, &gtd.h_now, bad);
         self.gtd = Some(gtd);
         self.freeze_bad(input.step);
+        input.lap(&mut clock, |p| &p.pass2);
     }
 }

@@ -18,6 +18,7 @@ mod custom;
 mod group;
 mod gtd;
 mod kernels;
+mod phases;
 mod reference;
 mod rupee;
 mod state;
@@ -30,6 +31,7 @@ pub use builder::HordeBuilder;
 pub(crate) use columns::Columns;
 pub use control::{ControlSpec, GqDemon};
 pub use custom::{Demon, Experience, PlainDemon};
+pub use phases::{PhaseMeans, StepPhases};
 pub use reference::ReferenceHorde;
 pub use rupee::RupeeParams;
 pub use stream::SensorPolicy;
@@ -197,6 +199,17 @@ impl Horde {
     /// Nanoseconds the latest step spent checking and coding the observation.
     pub fn last_coding_ns(&self) -> u64 {
         self.coding_ns
+    }
+
+    /// Threads a step runs its blocks on: 1 when the horde is too small to pay
+    /// for waking a pool, else the pool's.
+    pub fn threads_in_step(&self) -> usize {
+        if !self.parallel {
+            return 1;
+        }
+        self.pool
+            .as_ref()
+            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
     }
 
     /// Learning steps taken.

@@ -2,6 +2,8 @@
 //! signals, step the groups' blocks (in parallel, on this thread, or block by
 //! block with a hook between) and the user-written demons, then the monitors.
 
+use std::sync::atomic::Ordering::Relaxed;
+
 use super::*;
 
 impl Horde {
@@ -92,7 +94,19 @@ impl Horde {
         if let Some(t) = taken {
             t.validate()?;
         }
-        self.learn_with(taken, observation, terminal, Some(between))
+        self.learn_with(taken, observation, terminal, Some(between), None)
+    }
+
+    /// [`step`](Self::step) run on this thread block after block, adding the
+    /// time of each part of the step to `phases` (see [`StepPhases`]): the
+    /// numbers are those of any other step; the clock reads cost a little.
+    pub fn step_timed(
+        &mut self,
+        observation: &[f64],
+        terminal: bool,
+        phases: &StepPhases,
+    ) -> Result<()> {
+        self.learn_with(None, observation, terminal, None, Some(phases))
     }
 
     fn learn(
@@ -101,7 +115,7 @@ impl Horde {
         observation: &[f64],
         terminal: bool,
     ) -> Result<()> {
-        self.learn_with(taken, observation, terminal, None)
+        self.learn_with(taken, observation, terminal, None, None)
     }
 
     fn learn_with(
@@ -110,7 +124,9 @@ impl Horde {
         observation: &[f64],
         terminal: bool,
         between: Option<&mut dyn FnMut()>,
+        phases: Option<&StepPhases>,
     ) -> Result<()> {
+        let began = std::time::Instant::now();
         if !self.awaiting {
             self.stream.check_started()?;
         }
@@ -135,14 +151,26 @@ impl Horde {
             };
             control::check_action(self.actions, taken.action)?;
         }
+        let mut clock = std::time::Instant::now();
         self.evaluate_signals(observation, terminal, taken)?;
+        if let Some(p) = phases {
+            p.coding.fetch_add(self.coding_ns, Relaxed);
+            p.lap(&mut clock, |p| &p.planning);
+        }
         // Nothing has changed so far; from here the step cannot fail.
-        self.run_demons(taken, observation, terminal, between);
+        self.run_demons(taken, observation, terminal, between, phases);
+        clock = std::time::Instant::now();
         self.update_monitors();
         self.stream.advance(observation);
         self.gather();
         self.steps += 1;
         self.observations += 1;
+        if let Some(p) = phases {
+            p.lap(&mut clock, |p| &p.others);
+            p.total
+                .fetch_add(began.elapsed().as_nanos() as u64, Relaxed);
+            p.steps.fetch_add(1, Relaxed);
+        }
         Ok(())
     }
 
@@ -186,6 +214,7 @@ impl Horde {
         observation: &[f64],
         terminal: bool,
         between: Option<&mut dyn FnMut()>,
+        phases: Option<&StepPhases>,
     ) {
         // The groups work in weight columns; user demons see feature indices.
         let (cols, cols_next) = (&self.stream.cols, &self.stream.cols_next);
@@ -196,6 +225,7 @@ impl Horde {
             observation,
             step: self.steps,
             ude_rate: self.ude_rate,
+            phases,
         };
         let experience = Experience {
             x_t: &self.stream.x,
@@ -206,7 +236,20 @@ impl Horde {
             taken,
         };
         let (groups, custom, signals) = (&mut self.groups, &mut self.custom, &self.signals);
-        if let Some(between) = between {
+        if let Some(phases) = phases {
+            for (g, &sig) in groups.iter_mut().zip(signals) {
+                let mut clock = std::time::Instant::now();
+                let (view, blocks) = g.plan(cols, cols_next, sig);
+                phases.lap(&mut clock, |p| &p.planning);
+                // Each block adds the time of its own parts.
+                blocks.iter_mut().for_each(|b| b.step(&view, &input));
+            }
+            let mut clock = std::time::Instant::now();
+            for (_, d) in custom.iter_mut() {
+                d.update(&experience);
+            }
+            phases.lap(&mut clock, |p| &p.others);
+        } else if let Some(between) = between {
             for (g, &sig) in groups.iter_mut().zip(signals) {
                 let (view, blocks) = g.plan(cols, cols_next, sig);
                 for b in blocks {

@@ -48,3 +48,41 @@ fn direct_traces_are_bit_identical_on_one_and_two_threads() {
     let method = TraceMethod::Direct { threshold: 0.0 };
     assert!(run(1, method) == run(2, method));
 }
+
+#[test]
+fn a_timed_step_computes_what_a_step_computes_and_its_parts_add_up() {
+    use horde::horde::StepPhases;
+    let build = || {
+        let mut b = Horde::builder(workload::tile_coder()).threads(2);
+        for s in workload::demons(1_200, 3) {
+            b.add(s).unwrap();
+        }
+        b.build().unwrap()
+    };
+    let (mut plain, mut timed) = (build(), build());
+    let mut sensors = Sensors::new(5);
+    plain.start(sensors.values()).unwrap();
+    timed.start(sensors.values()).unwrap();
+    let phases = StepPhases::default();
+    for t in 0..200 {
+        let o = sensors.step().to_vec();
+        plain.step(&o, t % 97 == 96).unwrap();
+        timed.step_timed(&o, t % 97 == 96, &phases).unwrap();
+        assert_eq!(plain.predictions(), timed.predictions(), "step {t}");
+    }
+    let m = phases.means();
+    let parts = [
+        m.coding_us,
+        m.planning_us,
+        m.epochs_us,
+        m.pass1_us,
+        m.per_demon_us,
+        m.pass2_us,
+    ];
+    assert!(parts.iter().all(|&p| p > 0.0), "{m:?}");
+    // The parts are disjoint stretches of the step: they cannot add up to more.
+    assert!(
+        m.total_us >= parts.iter().sum::<f64>() + m.others_us,
+        "{m:?}"
+    );
+}

@@ -425,8 +425,9 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.pass2);
         self.freeze_bad(input.step);
-        if let Some(epochs) = view.epochs.filter(|_| self.froze) {
-            self.froze = false;
+        if std::mem::take(&mut self.froze)
+            && let Some(epochs) = view.epochs
+        {
             for i in 0..self.len {
                 if self.nonfinite[i] == Some(input.step) {
                     self.materialize(i, epochs);

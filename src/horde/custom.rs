@@ -218,7 +218,8 @@ impl Demon for PlainDemon {
         let lambda = self.spec.answer.lambda.eval(o);
         // Containment, as in the batched groups: a demon whose TD error is not
         // finite learns nothing from then on, so its weights keep their values.
-        let delta = s.reward + gamma * self.predict(x_tp1) - self.predict(x_t);
+        // `self.prediction` is v(x_t) under the current weights.
+        let delta = s.reward + gamma * self.predict(x_tp1) - self.prediction;
         if !delta.is_finite() {
             self.frozen.get_or_insert(self.updates);
         }

@@ -22,8 +22,8 @@ fn main() -> horde::Result<()> {
         opts.episodes = 10;
         let run = run_stop(&opts, |_, _| {})?;
         let s = &run.summaries[0];
-        let step = s.learning_step_us_median / 1e3;
-        let reaction = s.reaction_us_median / 1e3;
+        let step = s.step_ms;
+        let reaction = s.reaction_median_ms;
         println!(
             "{demons:>8} {step:>10.2} {reaction:>14.3} {:>14.2}",
             if step > 0.0 {

@@ -45,6 +45,8 @@ pub enum Command {
     Impact(TaskArgs),
     /// Regenerate the paper's experiments and figures on this machine (the main job).
     Reproduce(ReproduceArgs),
+    /// Build one reproduction's outputs from the run directories of its shards.
+    Merge(MergeArgs),
     /// Measure this machine's learning-step time against demon count and pick loads.
     Calibrate(CalibrateArgs),
     /// Learn a preset's demons on a recorded sensor log (--data) or a seeded drifting stream, with checkpoints.
@@ -206,18 +208,77 @@ fn selected(
 /// `horde reproduce`.
 #[derive(Debug, clap::Args)]
 pub struct ReproduceArgs {
-    /// Directory for the CSVs, summary.json, report.md and the figures.
+    /// The run directory: its units, then the CSVs, summary.json, report.md and the figures.
     #[arg(long, default_value = "results")]
     pub out: PathBuf,
-    /// The paper's loads (50 to 500 ms) and full protocol; takes hours.
+    /// The paper's trial and episode counts for both experiments, at the quick loads (0 to 50 ms); about an hour.
+    #[arg(long, conflicts_with = "full")]
+    pub paper: bool,
+    /// The paper's counts at the paper's loads (50 to 500 ms); takes many hours.
     #[arg(long)]
     pub full: bool,
+    /// From when the Emergency state's time costs: its onset (the time spent in it) or its first observation.
+    #[arg(long, default_value = "onset")]
+    pub reward_from: String,
     /// Seed of tasks and learners.
     #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     pub seed: u64,
+    /// Continue the run in --out (with the flags it was started with).
+    #[arg(long)]
+    pub resume: bool,
+    /// Run only shard K of N of the run in --out (calibrated first with --calibrate-only).
+    #[arg(long, value_name = "K/N")]
+    pub shard: Option<String>,
+    /// Calibrate the loads and write --out/run.json, run no unit.
+    #[arg(long, conflicts_with_all = ["resume", "shard"])]
+    pub calibrate_only: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,
+}
+
+impl ReproduceArgs {
+    /// The protocol the flags name.
+    pub fn protocol(&self) -> Result<crate::experiment::Protocol> {
+        let level = if self.full {
+            "full"
+        } else if self.paper {
+            "paper"
+        } else {
+            "quick"
+        };
+        let reading = match self.reward_from.as_str() {
+            "onset" => crate::env::RewardReading::Onset,
+            "observation" => crate::env::RewardReading::Observation,
+            other => {
+                return Err(argument(
+                    "--reward-from",
+                    format!("'{other}' is neither onset nor observation"),
+                ));
+            }
+        };
+        Ok(crate::experiment::Protocol::level(level)?.with_reading(reading))
+    }
+
+    /// The shard the flags name (the whole run if none).
+    pub fn shard(&self) -> Result<crate::experiment::Shard> {
+        match &self.shard {
+            None => Ok(crate::experiment::Shard::ALL),
+            Some(s) => s
+                .parse()
+                .map_err(|e: Error| argument("--shard", e.to_string())),
+        }
+    }
+}
+
+/// `horde merge`.
+#[derive(Debug, clap::Args)]
+pub struct MergeArgs {
+    /// The shards' run directories (each with the same run.json).
+    pub dirs: Vec<PathBuf>,
+    /// Where the merged outputs go (default: the first directory).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
 }
 
 /// `horde calibrate`.
@@ -391,7 +452,7 @@ fn from_clap(e: &clap::Error, args: &[OsString]) -> Result<Parsed> {
     let text = e.render().to_string();
     let why = match e.kind() {
         ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand | ErrorKind::MissingSubcommand => {
-            "a command is required: bench, stop, impact, reproduce, calibrate, learn, evaluate or soak (see --help)"
+            "a command is required: bench, stop, impact, reproduce, merge, calibrate, learn, evaluate or soak (see --help)"
                 .to_string()
         }
         ErrorKind::InvalidUtf8 => "is not valid UTF-8".to_string(),
@@ -409,6 +470,13 @@ fn from_clap(e: &clap::Error, args: &[OsString]) -> Result<Parsed> {
 /// the user wrote instead.
 fn whole_token(arg: String, args: &[OsString]) -> String {
     let tokens = || args.iter().skip(1).filter_map(|t| t.to_str());
+    // A positional argument (`[DIRS]...`): name the command it belongs to.
+    if (arg.starts_with('[') || arg.starts_with('<'))
+        && arg != "<COMMAND>"
+        && let Some(command) = tokens().find(|t| !t.starts_with('-'))
+    {
+        return command.to_string();
+    }
     if arg.starts_with('-')
         && !tokens().any(|t| t == arg || t.starts_with(&format!("{arg}=")))
         && let Some(t) = tokens().find(|t| t.starts_with(&arg))
@@ -474,6 +542,21 @@ pub fn validate(command: &Command) -> Result<()> {
         Command::Reproduce(a) => {
             if a.out.as_os_str().is_empty() {
                 return Err(argument("--out", "is empty: name a directory"));
+            }
+            a.protocol()?;
+            a.shard()?;
+            Ok(())
+        }
+        Command::Merge(a) => {
+            if a.dirs.is_empty() {
+                return Err(argument("merge", "needs the run directories to merge"));
+            }
+            if a.dirs
+                .iter()
+                .chain(&a.out)
+                .any(|d| d.as_os_str().is_empty())
+            {
+                return Err(argument("merge", "an empty directory name"));
             }
             Ok(())
         }

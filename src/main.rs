@@ -38,6 +38,14 @@ impl experiment::Progress for Bars {
             b.inc(1);
         }
     }
+
+    fn unit_done(&mut self, id: &experiment::UnitId) -> std::ops::ControlFlow<()> {
+        // Without a terminal (a batch job's log) a line per unit shows progress.
+        if self.bar.is_none() && !self.quiet {
+            eprintln!("unit {id} done");
+        }
+        std::ops::ControlFlow::Continue(())
+    }
 }
 
 fn print_summaries(rows: &[ScheduleSummary], json: bool) {
@@ -60,7 +68,7 @@ fn print_summaries(rows: &[ScheduleSummary], json: bool) {
         "react p90",
         "onset->obs",
         "obs->act",
-        "last10 reward",
+        "scored reward",
         "failed"
     );
     for r in rows {
@@ -69,15 +77,33 @@ fn print_summaries(rows: &[ScheduleSummary], json: bool) {
             r.schedule,
             r.demons,
             r.episodes,
-            r.learning_step_us_median / 1e3,
-            r.reaction_us_median / 1e3,
-            r.reaction_us_p90 / 1e3,
-            r.onset_to_observe_us_median / 1e3,
-            r.observe_to_act_us_median / 1e3,
-            r.last10_reward_mean,
+            r.step_ms,
+            r.reaction_median_ms,
+            r.reaction_p90_ms,
+            r.onset_to_observe_ms,
+            r.observe_to_act_ms,
+            r.scored_reward_mean,
             r.failed_stops
         );
     }
+}
+
+fn print_reproduction(out: &std::path::Path, summary: &experiment::Summary) {
+    let d = &summary.direction;
+    println!(
+        "wrote {}: exp1_episodes.csv, exp2_episodes.csv, hallway_episodes.csv, summary.json, report.md, 5 figures (protocol {}, {} units, {:.0} s of computing)",
+        out.display(),
+        summary.protocol.name,
+        summary.units,
+        summary.seconds
+    );
+    println!(
+        "reactive reacts faster at every load: {}; reactive's reward at least standard's: {}; standard breaks more eggs: {}; reactive takes the opening at least as often: {}",
+        d.reactive_reacts_faster_at_every_load,
+        d.reactive_reward_at_least_standard_at_every_load,
+        d.standard_breaks_more_eggs,
+        d.reactive_takes_the_opening_at_least_as_often
+    );
 }
 
 fn main() -> ExitCode {
@@ -160,29 +186,34 @@ fn run(command: Command) -> horde::Result<()> {
             Ok(())
         }
         Command::Reproduce(a) => {
-            let opts = experiment::ReproduceOptions {
-                out: a.out.clone(),
-                full: a.full,
-                seed: a.seed,
-            };
+            let mut opts = experiment::ReproduceOptions::new(&a.out, a.protocol()?);
+            opts.seed = a.seed;
+            opts.resume = a.resume;
+            opts.shard = a.shard()?;
+            opts.calibrate_only = a.calibrate_only;
             let mut bars = Bars {
                 bar: None,
                 quiet: a.quiet,
             };
-            let summary = experiment::reproduce(&opts, &mut bars)?;
+            let outcome = experiment::reproduce(&opts, &mut bars)?;
             experiment::Progress::phase(&mut bars, "", 0);
-            let d = &summary.direction;
-            println!(
-                "wrote {}: exp1_episodes.csv, exp2_episodes.csv, hallway_episodes.csv, summary.json, report.md, 4 figures ({:.0} s)",
-                a.out.display(),
-                summary.seconds
-            );
-            println!(
-                "reactive reacts faster at every load: {}; reactive's reward at least standard's: {}; standard breaks more eggs: {}",
-                d.reactive_reacts_faster_at_every_load,
-                d.reactive_reward_at_least_standard_at_every_load,
-                d.standard_breaks_more_eggs
-            );
+            match outcome {
+                experiment::Outcome::Complete(summary) => print_reproduction(&a.out, &summary),
+                experiment::Outcome::Partial { done, total } => println!(
+                    "{}: {done} of {total} units done; run the other shards (or --resume), then `horde merge`",
+                    a.out.display()
+                ),
+                experiment::Outcome::Calibrated => println!(
+                    "wrote {}: the run's loads; now run its shards with --resume --shard K/N",
+                    a.out.join("run.json").display()
+                ),
+            }
+            Ok(())
+        }
+        Command::Merge(a) => {
+            let out = a.out.clone().unwrap_or_else(|| a.dirs[0].clone());
+            let summary = experiment::merge(&a.dirs, &out)?;
+            print_reproduction(&out, &summary);
             Ok(())
         }
         Command::Calibrate(a) => {

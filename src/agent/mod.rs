@@ -229,6 +229,16 @@ impl Agent {
         &self.horde
     }
 
+    /// The horde, to step or inspect between episodes.
+    pub fn horde_mut(&mut self) -> &mut Horde {
+        &mut self.horde
+    }
+
+    /// The agent taken apart: its horde, to build another agent around.
+    pub fn into_horde(self) -> Horde {
+        self.horde
+    }
+
     /// The control learner.
     pub fn controller(&self) -> &dyn ControlLearner {
         self.controller.as_ref()

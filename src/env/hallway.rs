@@ -9,12 +9,14 @@
 //!
 //! Two actions, [`UP`] and [`LEFT`], set the direction of motion at `speed`;
 //! the agent keeps moving until the other action arrives, it hits a wall
-//! (reward -1, it stops there; pushing into a wall it rests against is
-//! another hit), or it reaches the terminal square (reward
-//! `-duration_cost * (t_end - t_0)`, seconds; [`EndReason::Terminal`]). If
-//! `time_limit` seconds pass first, the episode ends there
-//! ([`EndReason::TimeLimit`]) and the duration cost of the whole limit is
-//! charged: an agent that overshoots the opening can never come back down.
+//! (reward -1, it stops there; pushing into a wall it rests against costs
+//! nothing more), or it reaches the terminal square ([`EndReason::Terminal`]).
+//! Time costs `duration_cost` per second as it passes, handed out by each
+//! observation for the time since the one before, so an episode's rewards
+//! add up to `-duration_cost * (t_end - t_0) - hits` however often the agent
+//! observes and acts. If `time_limit` seconds pass first, the episode ends
+//! there ([`EndReason::TimeLimit`]): an agent that overshoots the opening can
+//! never come back down, and pays for the whole limit.
 //!
 //! The position is a closed-form function of the clock between events (hits,
 //! turns), and the event instants are computed exactly, so the state does not
@@ -172,7 +174,6 @@ enum Event {
 
 #[derive(Clone, Debug)]
 struct Episode {
-    start: Time,
     limit: Time,
     layout: HallwayLayout,
     /// Instant of the last event (start, turn, hit); the position below is at it.
@@ -182,6 +183,8 @@ struct Episode {
     dir: Option<Dir>,
     /// Rewards not yet handed out.
     pending: f64,
+    /// The instant up to which the time cost has been handed out.
+    charged: Time,
 }
 
 impl Episode {
@@ -290,7 +293,6 @@ impl<C: TimeSource> HallwayWorld<C> {
                 (ep.x, ep.y) = ep.position(ep.limit, p);
                 ep.t = ep.limit;
                 ep.dir = None;
-                ep.pending -= p.duration_cost * p.time_limit;
                 self.log.finish(ep.limit, EndReason::TimeLimit);
                 break;
             }
@@ -304,15 +306,18 @@ impl<C: TimeSource> HallwayWorld<C> {
                     } else {
                         p.length
                     };
-                    ep.pending -= 1.0;
+                    if t > ep.t {
+                        ep.pending -= 1.0;
+                    }
                 }
                 (Event::Hit, _) => {
                     ep.x = 0.0;
-                    ep.pending -= 1.0;
+                    if t > ep.t {
+                        ep.pending -= 1.0;
+                    }
                 }
                 (Event::Terminal, _) => {
                     ep.x = -p.corridor;
-                    ep.pending -= p.duration_cost * t.secs_since(ep.start);
                     self.log.finish(t, EndReason::Terminal);
                 }
             }
@@ -351,7 +356,6 @@ impl<C: TimeSource> AsyncEnv for HallwayWorld<C> {
             opening_hi: lo + p.opening_size,
         };
         self.episode = Some(Episode {
-            start: now,
             limit: now.add_secs(p.time_limit),
             layout,
             t: now,
@@ -359,6 +363,7 @@ impl<C: TimeSource> AsyncEnv for HallwayWorld<C> {
             y: layout.start_y,
             dir: None,
             pending: 0.0,
+            charged: now,
         });
         self.log = EpisodeLog::begin(self.episodes, now, LEFT, None, p.record_limit);
         self.episodes += 1;
@@ -373,7 +378,13 @@ impl<C: TimeSource> AsyncEnv for HallwayWorld<C> {
         let at = if self.log.ended() { ep.t } else { now };
         let (x, y) = ep.position(at, p);
         let wall = ep.wall_left(x, y);
-        let reward = ep.pending;
+        // Time costs as it passes, handed out by each observation for the time
+        // since the last: the episode's rewards add up to minus
+        // `duration_cost` per second of it, however often it is observed.
+        let until = self.log.end.map_or(now, |e| e.time.min(now));
+        let cost = p.duration_cost * until.secs_since(ep.charged).max(0.0);
+        ep.charged = ep.charged.max(until);
+        let reward = ep.pending - cost;
         ep.pending = 0.0;
         out.sensors.clear();
         out.sensors.extend([f64::from(u8::from(wall)), x, y]);
@@ -396,7 +407,7 @@ impl<C: TimeSource> AsyncEnv for HallwayWorld<C> {
             (ep.x, ep.y) = ep.position(now, p);
             ep.t = now;
             ep.dir = Some(dir);
-            // A push into a wall the agent rests against is a hit at once.
+            // A push into a wall the agent rests against stops it at once, at no cost.
             self.advance(now);
         }
         Ok(now)

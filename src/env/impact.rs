@@ -43,7 +43,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     AsyncEnv, DEFAULT_RECORD_LIMIT, EMERGENCY, EndReason, EpisodeLog, NORMAL, NOT_STARTED,
-    Observation, STOP, StimulusCost, check_action, check_finite, standard_normal,
+    Observation, RewardReading, STOP, StimulusCost, check_action, check_finite, standard_normal,
 };
 use crate::clock::{Clock, Time, TimeSource};
 use crate::error::{Error, Result, check_positive, check_unit};
@@ -156,6 +156,8 @@ pub struct ImpactParams {
     pub seed: u64,
     /// Most observation and action records kept per episode.
     pub record_limit: usize,
+    /// From when the time after the press costs (default: the press itself).
+    pub reward_from: RewardReading,
 }
 
 impl Default for ImpactParams {
@@ -168,6 +170,7 @@ impl Default for ImpactParams {
             training_episodes: 10,
             seed: 0,
             record_limit: DEFAULT_RECORD_LIMIT,
+            reward_from: RewardReading::Onset,
         }
     }
 }
@@ -314,7 +317,7 @@ impl<C: TimeSource> AsyncEnv for ImpactPrevention<C> {
             press: now.add_secs(press_secs),
             contact,
             end_stop: now.add_secs(self.params.end_secs()),
-            cost: StimulusCost::begin(now),
+            cost: StimulusCost::begin(now, self.params.reward_from),
             calibrates: self.episodes < self.params.training_episodes,
         });
         self.log = EpisodeLog::begin(

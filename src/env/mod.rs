@@ -411,11 +411,36 @@ impl EpisodeLog {
     }
 }
 
+/// From when an arm task charges the time spent in its stimulus state.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RewardReading {
+    /// From the onset: the time actually spent in the stimulus state (the default).
+    #[default]
+    Onset,
+    /// From the first observation that showed the stimulus: the time the
+    /// agent knew of it, leaving out the onset-to-observation time.
+    Observation,
+}
+
+impl RewardReading {
+    /// `onset` or `observation`.
+    pub fn name(self) -> &'static str {
+        match self {
+            RewardReading::Onset => "onset",
+            RewardReading::Observation => "observation",
+        }
+    }
+}
+
 /// The arm tasks' reward bookkeeping: -1 for each stop in Normal, and one
-/// per microsecond from the first observation of the stimulus on, each
-/// reward handed out once, by the first observation after it accrued.
+/// per microsecond in the stimulus state (from the onset or from its first
+/// observation, by the [`RewardReading`]), each reward handed out once, by
+/// the first observation after it accrued.
 #[derive(Clone, Debug)]
 pub(crate) struct StimulusCost {
+    /// From when time costs.
+    reading: RewardReading,
     /// The last instant rewards were handed out.
     handed_out: Time,
     /// Impulse rewards (the -1 of stops in Normal) not yet handed out.
@@ -426,8 +451,9 @@ pub(crate) struct StimulusCost {
 
 impl StimulusCost {
     /// The bookkeeping of an episode that begins at `now`.
-    pub(crate) fn begin(now: Time) -> Self {
+    pub(crate) fn begin(now: Time, reading: RewardReading) -> Self {
         StimulusCost {
+            reading,
             handed_out: now,
             pending: 0.0,
             seen: None,
@@ -446,14 +472,19 @@ impl StimulusCost {
 
     /// The reward an observation at `now` hands out, for a stimulus at
     /// `onset` and an episode that ended at `end`, if it has: minus the
-    /// microseconds over [seen, end) within (handed_out, now], in integer
-    /// nanoseconds so that the parts add up exactly, plus the pending stops.
+    /// microseconds over [from, end) within (handed_out, now], where `from`
+    /// is the onset or the first observation of it, in integer nanoseconds
+    /// so that the parts add up exactly, plus the pending stops.
     pub(crate) fn hand_out(&mut self, now: Time, onset: Time, end: Option<Time>) -> f64 {
         if now >= onset && end.is_none_or(|e| now <= e) && self.seen.is_none() {
             self.seen = Some(now);
         }
         let until = end.map_or(now, |e| e.min(now));
-        let cost_ns = self.seen.map_or(0, |seen| {
+        let from = match self.reading {
+            RewardReading::Onset => Some(onset).filter(|&o| now >= o),
+            RewardReading::Observation => self.seen,
+        };
+        let cost_ns = from.map_or(0, |seen| {
             until
                 .as_nanos()
                 .saturating_sub(self.handed_out.max(seen).as_nanos())

@@ -13,11 +13,13 @@
 //! - once an observation has shown the Emergency, time costs (the paper: "once
 //!   the Emergency state had been observed, the reward for either action would
 //!   be ... proportional to the amount of time spent in the Emergency state"):
-//!   the rewards add up to minus the microseconds from that first Emergency
-//!   observation until the stop arrives, so the cost falls on the actions
-//!   chosen in Emergency, never on the Normal action during which the onset
-//!   happened; a stop arriving in Emergency halts the joint and ends the
-//!   episode ([`EndReason::Stopped`]);
+//!   the rewards add up to minus the microseconds spent in the Emergency
+//!   state until the stop arrives, from its onset
+//!   ([`RewardReading::Onset`], the default: the time actually spent there,
+//!   handed out by the first observation that shows it) or from that first
+//!   observation ([`RewardReading::Observation`]: the cost falls only on the
+//!   actions chosen in Emergency); a stop arriving in Emergency halts the
+//!   joint and ends the episode ([`EndReason::Stopped`]);
 //! - if the joint reaches `end_angle` first, the episode ends as a failed stop
 //!   ([`EndReason::FailedStop`]) at that instant, and Emergency costs until then.
 //!
@@ -43,7 +45,7 @@ use serde::{Deserialize, Serialize};
 
 use super::{
     AsyncEnv, DEFAULT_RECORD_LIMIT, EMERGENCY, EndReason, EpisodeLog, MOVE, NORMAL, NOT_STARTED,
-    Observation, STOP, StimulusCost, check_action, check_finite, check_window,
+    Observation, RewardReading, STOP, StimulusCost, check_action, check_finite, check_window,
 };
 use crate::clock::{Clock, Time, TimeSource};
 use crate::error::{Error, Result, check_positive};
@@ -73,6 +75,8 @@ pub struct EmergencyStopParams {
     pub seed: u64,
     /// Most observation and action records kept per episode.
     pub record_limit: usize,
+    /// From when the Emergency state's time costs (default: its onset).
+    pub reward_from: RewardReading,
 }
 
 impl Default for EmergencyStopParams {
@@ -85,6 +89,7 @@ impl Default for EmergencyStopParams {
             onset_max: 0.3,
             seed: 0,
             record_limit: DEFAULT_RECORD_LIMIT,
+            reward_from: RewardReading::Onset,
         }
     }
 }
@@ -282,7 +287,7 @@ impl<C: TimeSource> AsyncEnv for EmergencyStop<C> {
             start: now,
             onset: now.add_secs(onset_secs),
             end_of_range,
-            cost: StimulusCost::begin(now),
+            cost: StimulusCost::begin(now, p.reward_from),
             load_phase,
         });
         self.log = EpisodeLog::begin(self.episodes, now, STOP, Some(end_of_range), p.record_limit);

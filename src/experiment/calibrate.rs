@@ -3,14 +3,16 @@
 //!
 //! A step's cost grows with the number of demons, nearly linearly, but the
 //! slope rises once the weights leave the caches. Two small measurements fix
-//! a first line; each target's count read off it is then built, measured and
-//! rescaled once by target / measured. The memory each count needs is stated.
+//! a first line; each target's count read off it is then built (its weights
+//! resident), measured and corrected (see [`pick`]) until a measurement falls
+//! within 3% of the target (at most six rounds; the nearest is kept). The
+//! memory each count needs is stated.
 
 use std::time::Instant;
 
 use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 use super::{build_load, load_bytes};
 use crate::error::{Error, Result};
@@ -19,8 +21,13 @@ use crate::horde::Horde;
 use crate::preset::Preset;
 use crate::stats::median;
 
+/// Most measurements per target.
+const ROUNDS: usize = 6;
+/// A count whose measured step is this close to its target (relative) is kept.
+const CLOSE_ENOUGH: f64 = 0.03;
+
 /// One measured point of the line.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct StepTiming {
     /// Demons.
     pub demons: usize,
@@ -29,7 +36,7 @@ pub struct StepTiming {
 }
 
 /// A demon count picked for a target step duration.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Load {
     /// The target, milliseconds (0: no demons).
     pub target_ms: f64,
@@ -40,7 +47,7 @@ pub struct Load {
 }
 
 /// What a calibration found.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Calibration {
     /// Threads of the horde's step.
     pub threads: usize,
@@ -68,16 +75,19 @@ fn observations(sensors: usize, count: usize) -> Vec<Vec<f64>> {
         .collect()
 }
 
+/// Steps taken before the timed ones.
+const WARM: usize = 5;
+
 /// Median step time of a horde over some observations, milliseconds.
 pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
     let sensors = horde.feature_map().sensors();
-    let obs = observations(sensors, steps + 4);
+    let obs = observations(sensors, steps + WARM);
     horde.start(&obs[0])?;
-    for o in &obs[1..4] {
+    for o in &obs[1..WARM] {
         horde.step(o, false)?;
     }
     let mut times = Vec::with_capacity(steps);
-    for o in &obs[4..] {
+    for o in &obs[WARM..] {
         let t = Instant::now();
         horde.step(o, false)?;
         times.push(t.elapsed().as_secs_f64() * 1e3);
@@ -85,8 +95,66 @@ pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
     Ok(median(times))
 }
 
-/// Measures the step at two demon counts and picks counts for `targets_ms`.
+/// The demon count whose measured step is nearest `target_ms`: starting at
+/// `guess`, rescaled by target / measured until the target is bracketed,
+/// then interpolated within the bracket (the step grows with the count, but
+/// not in proportion: its slope rises as the weights leave the caches).
+fn pick(
+    target_ms: f64,
+    guess: f64,
+    mut measure: impl FnMut(usize) -> Result<f64>,
+) -> Result<usize> {
+    let mut below: Option<(usize, f64)> = None;
+    let mut above: Option<(usize, f64)> = None;
+    let mut best = (usize::MAX, f64::INFINITY);
+    let mut demons = (guess.round() as usize).max(1);
+    for _ in 0..ROUNDS {
+        let step = measure(demons)?;
+        let miss = (step / target_ms - 1.0).abs();
+        if miss < best.1 {
+            best = (demons, miss);
+        }
+        if miss <= CLOSE_ENOUGH {
+            break;
+        }
+        if step < target_ms {
+            below = Some((demons, step));
+        } else {
+            above = Some((demons, step));
+        }
+        let next = match (below, above) {
+            (Some((d0, s0)), Some((d1, s1))) if s1 > s0 => {
+                d0 as f64 + (d1 as f64 - d0 as f64) * (target_ms - s0) / (s1 - s0)
+            }
+            _ => demons as f64 * target_ms / step.max(1e-6),
+        };
+        let next = (next.round() as usize).max(1);
+        if next == demons {
+            break;
+        }
+        demons = next;
+    }
+    Ok(best.0)
+}
+
+/// Measures the step at two demon counts and picks counts for `targets_ms`,
+/// timing steps over a drifting stream of observations ([`time_steps`]).
 pub fn calibrate(preset: &Preset, targets_ms: &[f64], threads: usize) -> Result<Calibration> {
+    calibrate_by(preset, targets_ms, threads, &mut |mut horde| {
+        time_steps(&mut horde, 21)
+    })
+}
+
+/// The same, each count's step measured by `measure`, which takes the built
+/// horde and returns its median step in milliseconds: an
+/// experiment calibrates on the steps of its own task, since the step's cost
+/// depends on the observations (how many features' traces are live).
+pub fn calibrate_by(
+    preset: &Preset,
+    targets_ms: &[f64],
+    threads: usize,
+    measure: &mut dyn FnMut(Horde) -> Result<f64>,
+) -> Result<Calibration> {
     if let Some(t) = targets_ms.iter().find(|t| !(t.is_finite() && **t >= 0.0)) {
         return Err(Error::invalid(
             "targets",
@@ -95,10 +163,10 @@ pub fn calibrate(preset: &Preset, targets_ms: &[f64], threads: usize) -> Result<
     }
     let mut measured = Vec::new();
     for demons in [10_000, 40_000] {
-        let mut horde = build_load(preset, demons, threads)?;
+        let horde = build_load(preset, demons, threads)?;
         measured.push(StepTiming {
             demons,
-            step_ms: time_steps(&mut horde, 15)?,
+            step_ms: measure(horde)?,
         });
     }
     let (a, b) = (&measured[0], &measured[1]);
@@ -109,14 +177,12 @@ pub fn calibrate(preset: &Preset, targets_ms: &[f64], threads: usize) -> Result<
     for &target_ms in targets_ms {
         let mut demons = 0;
         if target_ms > 0.0 {
-            let guess = ((target_ms - intercept) / slope).max(1.0).round() as usize;
-            let mut horde = build_load(preset, guess, threads)?;
-            let step = time_steps(&mut horde, 9)?;
-            measured.push(StepTiming {
-                demons: guess,
-                step_ms: step,
-            });
-            demons = ((guess as f64 * target_ms / step.max(1e-6)).round() as usize).max(1);
+            demons = pick(target_ms, ((target_ms - intercept) / slope).max(1.0), |d| {
+                let horde = build_load(preset, d, threads)?;
+                let step_ms = measure(horde)?;
+                measured.push(StepTiming { demons: d, step_ms });
+                Ok(step_ms)
+            })?;
         }
         loads.push(Load {
             target_ms,

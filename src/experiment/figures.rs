@@ -558,6 +558,53 @@ fn finite_runs(rows: &[u64], values: &[f64]) -> Vec<Vec<(f64, f64)>> {
     runs
 }
 
+/// Hallway World: the fraction of episodes that took the opening against
+/// the measured learning step, one line per schedule `(label, [(step ms, rate)])`.
+pub fn opening_rate(path: &Path, series: &[(String, Vec<(f64, f64)>)]) -> Result<()> {
+    let finite = |p: &&(f64, f64)| p.0.is_finite() && p.1.is_finite();
+    let x_hi = series
+        .iter()
+        .flat_map(|(_, pts)| pts.iter().filter(finite))
+        .map(|p| p.0)
+        .fold(1.0, f64::max)
+        * 1.06;
+    let entries: Vec<(String, Mark)> = series
+        .iter()
+        .enumerate()
+        .map(|(i, (label, _))| (label.clone(), Mark::LineMarker(colour(i))))
+        .collect();
+    write_svg(path, (860, 560), |root| {
+        let top = header(
+            root,
+            "Hallway World: episodes that took the opening against learning-step load",
+            &entries,
+        )?;
+        let mut chart = frame(root, top, 28, 58, 80).build_cartesian_2d(0.0..x_hi, 0.0..1.05)?;
+        house_style(&mut chart.configure_mesh())
+            .x_label_formatter(&tick)
+            .y_label_formatter(&tick)
+            .x_desc("measured learning step (ms)")
+            .y_desc("fraction that took the opening")
+            .draw()?;
+        let area = chart.plotting_area();
+        for (i, (_, pts)) in series.iter().enumerate() {
+            let mut pts: Vec<(f64, f64)> = pts.iter().filter(finite).copied().collect();
+            pts.sort_by(|a, b| a.0.total_cmp(&b.0));
+            area.draw(&PathElement::new(pts.clone(), colour(i).stroke_width(2)))?;
+            for p in pts {
+                area.draw(&Circle::new(p, 4, colour(i).filled()))?;
+            }
+        }
+        if series
+            .iter()
+            .all(|(_, pts)| pts.iter().filter(finite).count() == 0)
+        {
+            note(area, (x_hi / 2.0, 0.5), "no data", DESC)?;
+        }
+        Ok(())
+    })
+}
+
 /// The normalised RMSE of each timescale against the log's row, one line
 /// per series `(label, [(row, error)])`, over rows 0 to `rows`, with a
 /// dashed guide at 1 (predicting each demon's mean return).

@@ -1,85 +1,84 @@
 //! `horde reproduce`: the paper's experiments regenerated on this machine,
-//! with real demon loads, into a directory of CSVs, a summary, a report and
-//! four figures.
+//! with real demon loads, unit by unit into a run directory, then summarised
+//! into CSVs, `summary.json`, `report.md` and the figures.
 //!
-//! 1. calibrate: demon counts for the target learning-step durations;
-//! 2. Experiment 1 (emergency stop) at every load, every schedule;
-//! 3. Experiment 2 (impact prevention) at the largest load up to 50 ms;
-//! 4. Hallway World at a middle load, every schedule;
-//! 5. `exp1_episodes.csv`, `exp2_episodes.csv`, `hallway_episodes.csv`,
-//!    `summary.json`, `report.md` and the SVG figures.
+//! 1. calibrate: demon counts for the protocol's target step durations,
+//!    written to `run.json` (every shard of a run uses the same counts);
+//! 2. the run's units ([`units`]), each written as it finishes: Experiment 1
+//!    (emergency stop) at every load and schedule, Experiment 2 (impact
+//!    prevention) per participant, Hallway World at its loads;
+//! 3. once every unit is there, the outputs ([`super::report`]).
+//!
+//! Fair conditions: one horde per load is built with its weights resident
+//! and kept for every unit at that load; before each unit it takes the same
+//! few warm-up steps, and the schedules of each trial run in an order
+//! shuffled by the trial's seed, so no order always runs first.
 
-use std::fmt::Write as _;
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
+use std::time::Instant;
 
-use serde::Serialize;
-
-use super::figures::{self, Series};
-use super::{
-    Calibration, ImpactOptions, Padded, ScheduleSummary, StopOptions, arm_preset, build_load,
-    calibrate, run_impact, run_stop, summarise,
-};
-use crate::agent::{Agent, AgentParams, EpisodeRecord};
+use super::impact::{condition_names, impact_participant, participant_rows};
+use super::protocol::Protocol;
+use super::record::Place;
+use super::report::{self, Summary};
+use super::stop::{flag_features, stop_trial, trial_rows};
+use super::unit::{Experiment, Manifest, RunDir, Shard, Unit, UnitId, trial_seed, units};
+use super::{Padded, arm_preset, build_load, calibrate_by, time_steps};
+use crate::agent::{Agent, AgentParams};
 use crate::clock::Clock;
-use crate::control::{ControlParams, SarsaLambda};
-use crate::env::{EmergencyStopParams, HallwayParams, HallwayWorld};
+use crate::control::{ControlParams, HardWired, SarsaLambda};
+use crate::env::{EMERGENCY, HallwayParams, HallwayWorld, MOVE, STOP};
 use crate::error::{Error, Result};
-use crate::features::OneHot;
-use crate::schedule::Schedule;
-use crate::stats::{median, quantile};
+use crate::horde::Horde;
+use crate::preset::Preset;
 
 /// What `horde reproduce` runs.
 #[derive(Clone, Debug)]
 pub struct ReproduceOptions {
-    /// Where the results go.
+    /// The run directory: units, manifest and outputs.
     pub out: PathBuf,
-    /// The paper's loads (50 to 500 ms) and protocol (30 trials of 20 episodes; 20 test episodes per condition).
-    pub full: bool,
-    /// Seed.
+    /// The protocol.
+    pub protocol: Protocol,
+    /// Seed of tasks and learners.
     pub seed: u64,
+    /// Continue the run in `out` rather than start afresh.
+    pub resume: bool,
+    /// The part of the run's units to run (a shard continues the run in `out`).
+    pub shard: Shard,
+    /// Calibrate and write `run.json`, run no unit (the first step of a sharded run).
+    pub calibrate_only: bool,
 }
 
-/// One load of Experiment 1 and its results.
-#[derive(Clone, Debug, Serialize)]
-pub struct LoadResult {
-    /// Target step, ms.
-    pub target_ms: f64,
-    /// Demons.
-    pub demons: usize,
-    /// One summary per schedule.
-    pub schedules: Vec<ScheduleSummary>,
+impl ReproduceOptions {
+    /// A fresh, whole run of `protocol` into `out`.
+    pub fn new(out: impl Into<PathBuf>, protocol: Protocol) -> Self {
+        ReproduceOptions {
+            out: out.into(),
+            protocol,
+            seed: 1,
+            resume: false,
+            shard: Shard::ALL,
+            calibrate_only: false,
+        }
+    }
 }
 
-/// Whether this machine's run points the way the paper's did.
-#[derive(Clone, Debug, Serialize)]
-pub struct PaperDirection {
-    /// At every nonzero load, reactive's median reaction time is below standard's.
-    pub reactive_reacts_faster_at_every_load: bool,
-    /// At every nonzero load, reactive's last-10 reward is at least standard's.
-    pub reactive_reward_at_least_standard_at_every_load: bool,
-    /// In Experiment 2, standard has more failed stops than reactive.
-    pub standard_breaks_more_eggs: bool,
-}
-
-/// `summary.json`.
-#[derive(Clone, Debug, Serialize)]
-pub struct Summary {
-    /// The calibration behind the loads.
-    pub calibration: Calibration,
-    /// Experiment 1 per load.
-    pub experiment1: Vec<LoadResult>,
-    /// Experiment 2 per condition (hard-wired first).
-    pub experiment2: Vec<ScheduleSummary>,
-    /// The load of Experiment 2, demons.
-    pub experiment2_demons: usize,
-    /// Hallway World per schedule.
-    pub hallway: Vec<ScheduleSummary>,
-    /// The load of Hallway World, demons.
-    pub hallway_demons: usize,
-    /// The paper's findings, checked.
-    pub direction: PaperDirection,
-    /// Seconds the whole run took.
-    pub seconds: f64,
+/// How a call of [`reproduce`] ended.
+#[derive(Clone, Debug)]
+pub enum Outcome {
+    /// Every unit is there; the outputs are written.
+    Complete(Box<Summary>),
+    /// Units are missing (other shards', or the run was stopped): `done` of `total` are there.
+    Partial {
+        /// Units finished.
+        done: usize,
+        /// Units of the run.
+        total: usize,
+    },
+    /// Only the calibration was asked for.
+    Calibrated,
 }
 
 /// Progress of a long run, for a progress bar.
@@ -88,6 +87,10 @@ pub trait Progress {
     fn phase(&mut self, name: &str, total: u64);
     /// One episode finished.
     fn tick(&mut self);
+    /// A unit was written; `Break` stops the run there (to be resumed).
+    fn unit_done(&mut self, _id: &UnitId) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
 }
 
 /// No progress shown.
@@ -98,493 +101,318 @@ impl Progress for Quiet {
     fn tick(&mut self) {}
 }
 
-fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
-    move |source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
+/// Steps every unit's horde takes before the unit, so that each starts equally warm.
+pub(crate) const WARM_STEPS: usize = 3;
 
-/// A faster arm for the default run: the range takes 0.3 s, the onset comes
-/// 50 to 150 ms after the reset, leaving at least three 50-ms steps to stop.
-fn quick_arm() -> EmergencyStopParams {
-    EmergencyStopParams {
-        speed: 8.0,
-        onset_min: 0.05,
-        onset_max: 0.15,
-        record_limit: RECORDS,
-        ..EmergencyStopParams::default()
-    }
-}
-
-/// Observation and action records kept per episode: an unloaded agent cycles
-/// every microsecond, and the onset, the first observation of it and the
-/// response are kept whatever the limit.
-const RECORDS: usize = 1024;
-
-/// An arm slow enough for 500-ms steps: the range takes 4.8 s, the onset
-/// comes 0.5 to 1.5 s after the reset.
-fn slow_arm() -> EmergencyStopParams {
-    EmergencyStopParams {
-        speed: 0.5,
-        onset_min: 0.5,
-        onset_max: 1.5,
-        record_limit: RECORDS,
-        ..EmergencyStopParams::default()
-    }
-}
-
-/// Runs everything and writes the results into `opts.out`.
-pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result<Summary> {
-    let started = std::time::Instant::now();
-    std::fs::create_dir_all(&opts.out).map_err(io(&opts.out))?;
-    let preset = arm_preset();
-    let targets: &[f64] = if opts.full {
-        &[0.0, 50.0, 100.0, 250.0, 500.0]
+/// Runs (or continues) a reproduction; writes the outputs once every unit is there.
+pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result<Outcome> {
+    opts.protocol.validate()?;
+    let dir = RunDir::new(&opts.out);
+    let manifest = if opts.resume || opts.shard != Shard::ALL {
+        let m = dir.manifest()?;
+        if m.protocol != opts.protocol || m.seed != opts.seed {
+            return Err(Error::invalid(
+                opts.out.display().to_string(),
+                format!(
+                    "holds a run of protocol '{}' with seed {} and other settings than asked for: continue it with the flags it was started with",
+                    m.protocol.name, m.seed
+                ),
+            ));
+        }
+        m
     } else {
-        &[0.0, 5.0, 10.0, 25.0, 50.0]
+        let started = Instant::now();
+        progress.phase("calibrating", 1);
+        let calibration =
+            calibrate_by(&arm_preset(), &opts.protocol.targets_ms, 1, &mut |horde| {
+                task_step_ms(horde, &opts.protocol)
+            })?;
+        progress.tick();
+        let m = Manifest {
+            protocol: opts.protocol.clone(),
+            seed: opts.seed,
+            calibration,
+            calibration_seconds: started.elapsed().as_secs_f64(),
+        };
+        dir.create(&m)?;
+        m
     };
-    progress.phase("calibrating", 1);
-    let calibration = calibrate(&preset, targets, 1)?;
-    progress.tick();
-    let (trials, episodes) = if opts.full { (30, 20) } else { (3, 11) };
-    let task = if opts.full { slow_arm() } else { quick_arm() };
-
-    // Experiment 1 at every load.
-    let mut experiment1 = Vec::new();
-    let mut exp1_runs = Vec::new();
-    let mut exp1_csv = Vec::new();
-    for load in &calibration.loads {
-        let mut stop = StopOptions::new(load.demons, preset.clone());
-        stop.trials = trials;
-        stop.episodes = episodes;
-        stop.seed = opts.seed;
-        stop.task = task.clone();
-        progress.phase(
-            &format!(
-                "exp. 1, {} demons ({:.2} GiB)",
-                load.demons,
-                load.weight_bytes as f64 / (1u64 << 30) as f64
-            ),
-            (trials * episodes * stop.schedules.len()) as u64,
-        );
-        let run = run_stop(&stop, |_, _| progress.tick())?;
-        for (schedule, ts) in &run.trials {
-            for (t, eps) in ts.iter().enumerate() {
-                for (k, e) in eps.iter().enumerate() {
-                    exp1_csv.push(Exp1Row {
-                        target_ms: load.target_ms,
-                        demons: load.demons,
-                        schedule: *schedule,
-                        trial: t,
-                        episode: k,
-                        reward: e.reward,
-                        reaction_us: e.reaction.map(|r| r.total_us()),
-                        onset_to_observe_us: e.reaction.and_then(|r| r.onset_to_observation_us()),
-                        observe_to_act_us: e.reaction.and_then(|r| r.observation_to_action_us()),
-                        failed_stop: e.failed_stop,
-                        learning_step_us: e.learning_step_us_median(),
-                    });
-                }
-            }
-        }
-        experiment1.push(LoadResult {
-            target_ms: load.target_ms,
-            demons: load.demons,
-            schedules: run.summaries,
-        });
-        exp1_runs.push(run.trials);
+    if opts.calibrate_only {
+        return Ok(Outcome::Calibrated);
     }
-    write_csv(&opts.out.join("exp1_episodes.csv"), &exp1_csv)?;
-
-    // Experiment 2 at the largest load up to 50 ms (the paper's 50 ms).
-    let exp2_load = calibration
-        .loads
+    let all = units(&manifest.protocol, manifest.seed);
+    let done = dir.units()?;
+    let todo: Vec<&UnitId> = all
         .iter()
-        .filter(|l| l.target_ms <= 50.0)
-        .max_by(|a, b| a.target_ms.total_cmp(&b.target_ms))
-        .map_or(0, |l| l.demons);
-    let mut impact = ImpactOptions::new(exp2_load, preset.clone());
-    impact.schedules = Schedule::ALL.to_vec();
-    impact.seed = opts.seed;
-    impact.episodes = if opts.full { 20 } else { 5 };
-    impact.task.record_limit = RECORDS;
-    let conditions = impact.schedules.len() + 1;
+        .enumerate()
+        .filter(|&(i, u)| opts.shard.holds(i) && !done.contains_key(u))
+        .map(|(_, u)| u)
+        .collect();
+    let ticks: usize = todo
+        .iter()
+        .map(|u| episodes_of(&manifest.protocol, u))
+        .sum();
     progress.phase(
-        "experiment 2",
-        (impact.participants * impact.episodes * conditions) as u64,
+        &format!(
+            "{} units of {} (shard {})",
+            todo.len(),
+            all.len(),
+            opts.shard
+        ),
+        ticks as u64,
     );
-    let exp2 = run_impact(&impact, |_, _| progress.tick())?;
-    let mut exp2_csv = Vec::new();
-    for (name, eps) in &exp2.episodes {
-        for (k, e) in eps.iter().enumerate() {
-            let since =
-                |t: Option<crate::clock::Time>| t.map(|t| t.micros_since(e.log.start) / 1e3);
-            exp2_csv.push(Exp2Row {
-                condition: name,
-                episode: k,
-                press_ms: since(e.log.onset),
-                stop_ms: since(e.log.response),
-                contact_ms: since(e.log.deadline),
-                failed_stop: e.failed_stop,
-                reaction_us: e.reaction.map(|r| r.total_us()),
-                learning_step_us: e.learning_step_us_median(),
-            });
+    let mut runner = Runner {
+        manifest: &manifest,
+        preset: arm_preset(),
+        loaded: None,
+    };
+    for id in todo {
+        let unit = runner.run(id, progress)?;
+        dir.save(&unit)?;
+        if progress.unit_done(id).is_break() {
+            break;
         }
     }
-    write_csv(&opts.out.join("exp2_episodes.csv"), &exp2_csv)?;
+    drop(runner);
+    let done = dir.units()?;
+    let present = all.iter().filter(|u| done.contains_key(u)).count();
+    if present < all.len() {
+        return Ok(Outcome::Partial {
+            done: present,
+            total: all.len(),
+        });
+    }
+    let summary = report::write(&opts.out, &manifest, &done)?;
+    Ok(Outcome::Complete(Box::new(summary)))
+}
 
-    // Hallway World at a middle load.
-    let hallway_load = calibration.loads.get(2).map_or(0, |l| l.demons);
-    let hallway_episodes = if opts.full { 20 } else { 4 };
-    progress.phase(
-        "hallway world",
-        (hallway_episodes * Schedule::ALL.len()) as u64,
-    );
-    let (hallway, hallway_runs) = run_hallway(hallway_load, hallway_episodes, opts.seed, progress)?;
-    let mut hallway_csv = Vec::new();
-    for (schedule, eps) in &hallway_runs {
-        for (k, e) in eps.iter().enumerate() {
-            hallway_csv.push(HallwayRow {
-                schedule: *schedule,
-                episode: k,
-                reward: e.reward,
-                duration_ms: e.log.duration().map(|d| d.as_secs_f64() * 1e3),
-                end: e.log.end.map(|x| x.reason),
-            });
+/// Builds the outputs of a run whose units lie in `dirs` (the shards'
+/// directories, each with the same `run.json`) into `out`.
+pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
+    let first = dirs
+        .first()
+        .ok_or_else(|| Error::invalid("merge", "no run directory given"))?;
+    let manifest = RunDir::new(first).manifest()?;
+    let mut found: BTreeMap<UnitId, Unit> = BTreeMap::new();
+    for d in dirs {
+        let run = RunDir::new(d);
+        if run.manifest()? != manifest {
+            return Err(Error::invalid(
+                d.display().to_string(),
+                format!(
+                    "its run.json differs from {}'s: the directories hold different runs",
+                    first.display()
+                ),
+            ));
+        }
+        for (id, unit) in run.units()? {
+            if found.get(&id).is_some_and(|u| *u != unit) {
+                return Err(Error::invalid(
+                    d.display().to_string(),
+                    format!("unit {id} is also in another directory, with other results"),
+                ));
+            }
+            found.insert(id, unit);
         }
     }
-    write_csv(&opts.out.join("hallway_episodes.csv"), &hallway_csv)?;
-
-    let direction = direction(&experiment1, &exp2.summaries);
-    let summary = Summary {
-        calibration,
-        experiment1,
-        experiment2: exp2.summaries.clone(),
-        experiment2_demons: exp2_load,
-        hallway,
-        hallway_demons: hallway_load,
-        direction,
-        seconds: started.elapsed().as_secs_f64(),
-    };
-    draw(&opts.out, &summary, &exp1_runs, &exp2)?;
-    write(
-        &opts.out.join("summary.json"),
-        &serde_json::to_string_pretty(&summary).expect("a summary serialises"),
-    )?;
-    write(&opts.out.join("report.md"), &report(&summary))?;
-    Ok(summary)
-}
-
-fn write(path: &Path, text: &str) -> Result<()> {
-    std::fs::write(path, text).map_err(io(path))
-}
-
-/// One Experiment 1 episode, a row of `exp1_episodes.csv` (empty cells: no reaction).
-#[derive(Serialize)]
-struct Exp1Row {
-    target_ms: f64,
-    demons: usize,
-    schedule: Schedule,
-    trial: usize,
-    episode: usize,
-    reward: f64,
-    reaction_us: Option<f64>,
-    onset_to_observe_us: Option<f64>,
-    observe_to_act_us: Option<f64>,
-    failed_stop: bool,
-    learning_step_us: f64,
-}
-
-/// One Experiment 2 episode, a row of `exp2_episodes.csv` (times since the episode's start).
-#[derive(Serialize)]
-struct Exp2Row<'a> {
-    condition: &'a str,
-    episode: usize,
-    press_ms: Option<f64>,
-    stop_ms: Option<f64>,
-    contact_ms: Option<f64>,
-    failed_stop: bool,
-    reaction_us: Option<f64>,
-    learning_step_us: f64,
-}
-
-/// One Hallway World episode, a row of `hallway_episodes.csv`.
-#[derive(Serialize)]
-struct HallwayRow {
-    schedule: Schedule,
-    episode: usize,
-    reward: f64,
-    duration_ms: Option<f64>,
-    end: Option<crate::env::EndReason>,
-}
-
-/// Writes `rows` as a CSV file with a header of their field names.
-fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
-    let fail = |e: csv::Error| Error::invalid(path.display().to_string(), e.to_string());
-    let mut w = csv::Writer::from_path(path).map_err(fail)?;
-    for row in rows {
-        w.serialize(row).map_err(fail)?;
+    let all = units(&manifest.protocol, manifest.seed);
+    let missing: Vec<&UnitId> = all.iter().filter(|u| !found.contains_key(u)).collect();
+    if let Some(m) = missing.first() {
+        return Err(Error::invalid(
+            "merge",
+            format!(
+                "{} of {} units are missing (the first: {m}): finish their shards with --resume",
+                missing.len(),
+                all.len()
+            ),
+        ));
     }
-    w.flush().map_err(io(path))
+    found.retain(|id, _| all.contains(id));
+    let target = RunDir::new(out);
+    if !dirs.iter().any(|d| d == out) {
+        target.create(&manifest)?;
+        for unit in found.values() {
+            target.save(unit)?;
+        }
+    }
+    report::write(out, &manifest, &found)
 }
 
-/// Per schedule, its Hallway World episodes.
-type HallwayRuns = Vec<(Schedule, Vec<EpisodeRecord>)>;
-
-fn run_hallway(
-    demons: usize,
-    episodes: usize,
-    seed: u64,
-    progress: &mut dyn Progress,
-) -> Result<(Vec<ScheduleSummary>, HallwayRuns)> {
-    let preset = arm_preset();
-    let sensors = preset.sensors.len();
-    let horde = build_load(&preset, demons, 1)?;
-    let features = OneHot {
-        sensor: 0,
-        states: 2,
-        sensors,
-    };
-    let controller = SarsaLambda::new(2, 2, ControlParams::default())?;
+/// Median learning step of `horde` in Experiment 1's task under the
+/// standard order, ms: the median over the episodes after a first one (the
+/// step's cost depends on the observations, so it is measured on the task).
+fn task_step_ms(horde: Horde, p: &Protocol) -> Result<f64> {
+    let sensors = horde.feature_map().sensors();
     let mut agent = Agent::new(
-        Box::new(controller),
-        Box::new(features),
+        Box::new(SarsaLambda::new(2, 2, ControlParams::default())?),
+        Box::new(flag_features(sensors)),
         horde,
         AgentParams::default(),
     )?;
-    let mut summaries = Vec::new();
-    let mut runs = Vec::new();
-    for schedule in Schedule::ALL {
-        agent.set_schedule(schedule);
-        agent.set_controller(Box::new(SarsaLambda::new(
-            2,
-            2,
-            ControlParams {
-                seed,
-                ..ControlParams::default()
-            },
-        )?))?;
-        let params = HallwayParams {
-            seed,
-            ..HallwayParams::default()
-        };
-        let mut env = Padded::new(HallwayWorld::new(params, Clock::new())?, sensors);
-        let mut eps = Vec::with_capacity(episodes);
-        for _ in 0..episodes {
-            eps.push(agent.run_episode(&mut env)?);
-            progress.tick();
-        }
-        summaries.push(summarise(
-            schedule.name(),
-            demons,
-            std::slice::from_ref(&eps),
-        ));
-        runs.push((schedule, eps));
-    }
-    Ok((summaries, runs))
+    let eps = stop_trial(
+        &mut agent,
+        crate::schedule::Schedule::Standard,
+        CALIBRATION_EPISODES,
+        0xca1,
+        &p.arm,
+        ControlParams::default(),
+        |_| {},
+    )?;
+    Ok(crate::stats::median(
+        eps.iter()
+            .skip(1)
+            .flat_map(|e| e.cycles.iter())
+            .filter(|c| c.learn_ns > 0)
+            .map(|c| c.learn_ns as f64 / 1e6),
+    ))
 }
 
-fn direction(exp1: &[LoadResult], exp2: &[ScheduleSummary]) -> PaperDirection {
-    fn pair(l: &LoadResult) -> Option<(&ScheduleSummary, &ScheduleSummary)> {
-        let get = |n: &str| l.schedules.iter().find(|s| s.schedule == n);
-        get("standard").zip(get("reactive"))
-    }
-    let loaded = || exp1.iter().filter(|l| l.demons > 0).filter_map(pair);
-    let failed = |n: &str| {
-        exp2.iter()
-            .find(|s| s.schedule == n)
-            .map_or(0, |s| s.failed_stops)
-    };
-    PaperDirection {
-        reactive_reacts_faster_at_every_load: loaded()
-            .all(|(s, r)| r.reaction_us_median < s.reaction_us_median),
-        reactive_reward_at_least_standard_at_every_load: loaded()
-            .all(|(s, r)| r.last10_reward_mean >= s.last10_reward_mean),
-        standard_breaks_more_eggs: failed("standard") > failed("reactive"),
+/// Episodes of Experiment 1's task each calibration measurement runs.
+const CALIBRATION_EPISODES: usize = 3;
+
+/// Episodes of a unit that tick the progress bar.
+fn episodes_of(p: &Protocol, id: &UnitId) -> usize {
+    match id.experiment {
+        Experiment::Exp1 => p.episodes,
+        Experiment::Exp2 => p.test_episodes * (p.schedules.len() + 1),
+        Experiment::Hallway => p.hallway_episodes,
     }
 }
 
-fn load_label(l: &LoadResult) -> String {
-    let step = l
-        .schedules
-        .iter()
-        .find(|s| s.schedule == "standard")
-        .map_or(f64::NAN, |s| s.learning_step_us_median / 1e3);
-    if l.demons == 0 {
-        "no demons".to_string()
-    } else {
-        format!("{} demons\n{step:.1} ms", l.demons)
-    }
+/// Runs units, keeping the horde of the latest load.
+struct Runner<'a> {
+    manifest: &'a Manifest,
+    preset: Preset,
+    loaded: Option<(usize, Horde)>,
 }
 
-/// Per load, per schedule, the trials' episodes.
-type Runs = [Vec<(Schedule, Vec<Vec<EpisodeRecord>>)>];
-
-fn draw(out: &Path, s: &Summary, runs: &Runs, exp2: &super::ImpactRun) -> Result<()> {
-    let labels: Vec<String> = s.experiment1.iter().map(load_label).collect();
-    let trials_of = |load: usize, schedule: Schedule| {
-        runs[load]
-            .iter()
-            .find(|(k, _)| *k == schedule)
-            .map_or(&[][..], |(_, t)| t.as_slice())
-    };
-    let series: Vec<Series> = Schedule::ALL
-        .into_iter()
-        .map(|schedule| Series {
-            label: schedule.name().to_string(),
-            groups: (0..runs.len())
-                .map(|l| {
-                    trials_of(l, schedule)
-                        .iter()
-                        .map(|t| t.iter().rev().take(10).map(|e| e.reward).sum())
-                        .collect()
-                })
-                .collect(),
-        })
-        .collect();
-    figures::reward_boxplots(&out.join("fig_reward.svg"), &labels, &series)?;
-
-    let mut reaction = Vec::new();
-    for schedule in Schedule::ALL {
-        let mut points = Vec::new();
-        for (l, result) in s.experiment1.iter().enumerate() {
-            if result.demons == 0 {
-                continue;
+impl Runner<'_> {
+    /// The horde of load `load`, built (weights resident) if it is not the one kept.
+    fn horde(&mut self, load: usize) -> Result<Horde> {
+        match self.loaded.take() {
+            Some((l, h)) if l == load => Ok(h),
+            other => {
+                drop(other);
+                build_load(&self.preset, self.demons(load), 1)
             }
-            let step = result
-                .schedules
-                .iter()
-                .find(|x| x.schedule == schedule.name())
-                .map_or(f64::NAN, |x| x.learning_step_us_median / 1e3);
-            let values: Vec<f64> = trials_of(l, schedule)
-                .iter()
-                .flatten()
-                .filter_map(|e| e.reaction.map(|r| r.total_us() / 1e3))
-                .collect();
-            points.push((
-                step,
-                quantile(values.iter().copied(), 0.25),
-                median(values.iter().copied()),
-                quantile(values.iter().copied(), 0.75),
-            ));
         }
-        reaction.push((schedule.name().to_string(), points));
     }
-    figures::reaction_vs_load(&out.join("fig_reaction.svg"), &reaction)?;
 
-    let failed: Vec<(String, usize)> = s
-        .experiment2
-        .iter()
-        .map(|x| (x.schedule.clone(), x.failed_stops))
-        .collect();
-    figures::failed_stops(&out.join("fig_failed_stops.svg"), &failed)?;
+    fn demons(&self, load: usize) -> usize {
+        self.manifest.calibration.loads[load].demons
+    }
 
-    let events: Vec<(String, Vec<f64>, Vec<f64>)> = exp2
-        .episodes
-        .iter()
-        .map(|(name, eps)| {
-            let since =
-                |t: crate::clock::Time, e: &EpisodeRecord| t.micros_since(e.log.start) / 1e3;
-            let press = eps
-                .iter()
-                .filter_map(|e| e.log.onset.map(|t| since(t, e)))
-                .collect();
-            let stop = eps
-                .iter()
-                .filter_map(|e| e.log.response.map(|t| since(t, e)))
-                .collect();
-            (name.clone(), press, stop)
+    fn run(&mut self, id: &UnitId, progress: &mut dyn Progress) -> Result<Unit> {
+        let started = Instant::now();
+        let p = &self.manifest.protocol;
+        let mut horde = self.horde(id.load)?;
+        time_steps(&mut horde, WARM_STEPS)?;
+        let demons = self.demons(id.load);
+        let target_ms = Some(p.targets_ms[id.load]);
+        let sensors = self.preset.sensors.len();
+        let seed = trial_seed(self.manifest.seed, id.experiment, id.trial);
+        let control = ControlParams::default();
+        let sarsa = || SarsaLambda::new(2, 2, control);
+        let place = |condition| Place {
+            experiment: id.experiment,
+            target_ms,
+            demons,
+            trial: id.trial,
+            condition,
+            episode: 0,
+            scored: true,
+        };
+        let (episodes, horde) = match (id.experiment, id.schedule) {
+            (Experiment::Exp1, Some(schedule)) => {
+                let mut agent = Agent::new(
+                    Box::new(sarsa()?),
+                    Box::new(flag_features(sensors)),
+                    horde,
+                    AgentParams::default(),
+                )?;
+                let eps = stop_trial(
+                    &mut agent,
+                    schedule,
+                    p.episodes,
+                    seed,
+                    &p.arm,
+                    control,
+                    |_| progress.tick(),
+                )?;
+                let rows = trial_rows(
+                    place(schedule.name()),
+                    &eps,
+                    p.scored_last,
+                    Some(p.reward_reading()),
+                );
+                (rows, agent.into_horde())
+            }
+            (Experiment::Exp2, _) => {
+                let mut agent = Agent::new(
+                    Box::new(HardWired::new(2, 2, EMERGENCY, STOP, MOVE)?),
+                    Box::new(flag_features(sensors)),
+                    horde,
+                    AgentParams::default(),
+                )?;
+                let per = impact_participant(
+                    &mut agent,
+                    &p.schedules,
+                    p.test_episodes,
+                    &p.impact,
+                    control,
+                    sensors,
+                    seed,
+                    |_, _| progress.tick(),
+                )?;
+                let names = condition_names(&p.schedules);
+                let rows = per
+                    .iter()
+                    .zip(&names)
+                    .flat_map(|(eps, name)| {
+                        participant_rows(name, id.trial, demons, target_ms, eps, p.reward_reading())
+                    })
+                    .collect();
+                (rows, agent.into_horde())
+            }
+            (Experiment::Hallway, Some(schedule)) => {
+                let mut agent = Agent::new(
+                    Box::new(sarsa()?),
+                    Box::new(flag_features(sensors)),
+                    horde,
+                    AgentParams::default(),
+                )?;
+                agent.set_schedule(schedule);
+                agent.set_controller(Box::new(SarsaLambda::new(
+                    2,
+                    2,
+                    ControlParams {
+                        seed,
+                        ..p.hallway_control
+                    },
+                )?))?;
+                let task = HallwayParams {
+                    seed,
+                    ..p.hallway.clone()
+                };
+                let mut env = Padded::new(HallwayWorld::new(task, Clock::new())?, sensors);
+                let mut eps = Vec::with_capacity(p.hallway_episodes);
+                for _ in 0..p.hallway_episodes {
+                    eps.push(agent.run_episode(&mut env)?);
+                    progress.tick();
+                }
+                let rows = trial_rows(place(schedule.name()), &eps, p.scored_last, None);
+                (rows, agent.into_horde())
+            }
+            (_, None) => {
+                return Err(Error::invalid("unit", format!("{id} names no schedule")));
+            }
+        };
+        self.loaded = Some((id.load, horde));
+        Ok(Unit {
+            id: id.clone(),
+            demons,
+            seconds: started.elapsed().as_secs_f64(),
+            episodes,
         })
-        .collect();
-    figures::event_times(&out.join("fig_event_times.svg"), &events)
-}
-
-/// The paper's findings next to this machine's.
-fn report(s: &Summary) -> String {
-    let mut r = String::new();
-    let _ = writeln!(
-        r,
-        "# Reactive reinforcement learning, reproduced on this machine\n"
-    );
-    let _ = writeln!(
-        r,
-        "Learning-step loads are real demon updates (`demons/arm.toml`, one thread): {:.3} ms + {:.4} us per demon. The run took {:.0} s.\n",
-        s.calibration.intercept_ms, s.calibration.per_demon_us, s.seconds
-    );
-    let _ = writeln!(r, "## Experiment 1: emergency stop\n");
-    let _ = writeln!(
-        r,
-        "| demons | schedule | step ms | reaction median ms | p90 ms | onset->obs ms | obs->act ms | last-10 reward | failed stops |\n|---|---|---|---|---|---|---|---|---|"
-    );
-    for l in &s.experiment1 {
-        for x in &l.schedules {
-            let _ = writeln!(
-                r,
-                "| {} | {} | {:.2} | {:.3} | {:.3} | {:.3} | {:.3} | {:.0} | {} |",
-                l.demons,
-                x.schedule,
-                x.learning_step_us_median / 1e3,
-                x.reaction_us_median / 1e3,
-                x.reaction_us_p90 / 1e3,
-                x.onset_to_observe_us_median / 1e3,
-                x.observe_to_act_us_median / 1e3,
-                x.last10_reward_mean,
-                x.failed_stops
-            );
-        }
     }
-    let _ = writeln!(
-        r,
-        "\nThe paper: reactive SARSA's median reaction time was about half the learning delay, standard SARSA waited a full step more; standard's reward fell further and varied more as the delay grew.\n"
-    );
-    let _ = writeln!(
-        r,
-        "![summed reward](fig_reward.svg)\n\n![reaction time](fig_reaction.svg)\n"
-    );
-    let _ = writeln!(
-        r,
-        "## Experiment 2: impact prevention ({} demons)\n",
-        s.experiment2_demons
-    );
-    let _ = writeln!(
-        r,
-        "| condition | failed stops | reaction median ms |\n|---|---|---|"
-    );
-    for x in &s.experiment2 {
-        let _ = writeln!(
-            r,
-            "| {} | {} | {:.3} |",
-            x.schedule,
-            x.failed_stops,
-            x.reaction_us_median / 1e3
-        );
-    }
-    let _ = writeln!(
-        r,
-        "\nThe paper: reactive SARSA had about as many failed stops as the hard-wired control, standard SARSA more than four times as many.\n\n![failed stops](fig_failed_stops.svg)\n\n![event times](fig_event_times.svg)\n"
-    );
-    let _ = writeln!(r, "## Hallway World ({} demons)\n", s.hallway_demons);
-    let _ = writeln!(
-        r,
-        "| schedule | mean reward | reaction median ms |\n|---|---|---|"
-    );
-    for x in &s.hallway {
-        let _ = writeln!(
-            r,
-            "| {} | {:.3} | {:.3} |",
-            x.schedule,
-            x.last10_reward_mean / x.episodes.clamp(1, 10) as f64,
-            x.reaction_us_median / 1e3
-        );
-    }
-    let d = &s.direction;
-    let _ = writeln!(
-        r,
-        "\n## The paper's direction\n\n- reactive reacts faster than standard at every load: {}\n- reactive's reward is at least standard's at every load: {}\n- standard breaks more eggs than reactive: {}",
-        d.reactive_reacts_faster_at_every_load,
-        d.reactive_reward_at_least_standard_at_every_load,
-        d.standard_breaks_more_eggs
-    );
-    r
 }

@@ -3,13 +3,15 @@
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlParams, SarsaLambda};
-use crate::env::{ARM_SENSORS, EmergencyStop, EmergencyStopParams};
+use crate::env::{ARM_SENSORS, EmergencyStop, EmergencyStopParams, RewardReading};
 use crate::error::Result;
 use crate::features::OneHot;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
 
-use super::{ScheduleSummary, build_load, summarise};
+use super::build_load;
+use super::record::{EpisodeRow, Place, ScheduleSummary, summarise};
+use super::unit::{Experiment, trial_seed};
 
 /// What `horde stop` runs.
 #[derive(Clone, Debug)]
@@ -22,6 +24,8 @@ pub struct StopOptions {
     pub trials: usize,
     /// Episodes per trial.
     pub episodes: usize,
+    /// The trial's last episodes that are scored.
+    pub scored_last: usize,
     /// Seed of the tasks and learners.
     pub seed: u64,
     /// Threads of the horde's step (1: the paper's single-threaded agent).
@@ -44,6 +48,7 @@ impl StopOptions {
             demons,
             trials: 3,
             episodes: 20,
+            scored_last: 10,
             seed: 1,
             threads: 1,
             preset,
@@ -63,6 +68,61 @@ pub(super) fn flag_features(sensors: usize) -> OneHot {
     }
 }
 
+/// One trial of `schedule`: a fresh control learner and a fresh task, both
+/// seeded by `seed`, for `episodes` episodes; `progress` hears of each.
+pub(crate) fn stop_trial(
+    agent: &mut Agent,
+    schedule: Schedule,
+    episodes: usize,
+    seed: u64,
+    task: &EmergencyStopParams,
+    control: ControlParams,
+    mut progress: impl FnMut(&EpisodeRecord),
+) -> Result<Vec<EpisodeRecord>> {
+    agent.set_schedule(schedule);
+    agent.set_controller(Box::new(SarsaLambda::new(
+        2,
+        2,
+        ControlParams { seed, ..control },
+    )?))?;
+    let mut env = EmergencyStop::new(
+        EmergencyStopParams {
+            seed,
+            ..task.clone()
+        },
+        Clock::new(),
+    )?;
+    let mut out = Vec::with_capacity(episodes);
+    for _ in 0..episodes {
+        let e = agent.run_episode(&mut env)?;
+        progress(&e);
+        out.push(e);
+    }
+    Ok(out)
+}
+
+/// The rows of a trial's episodes, its last `scored_last` scored.
+pub(crate) fn trial_rows(
+    place: Place<'_>,
+    episodes: &[EpisodeRecord],
+    scored_last: usize,
+    reading: Option<RewardReading>,
+) -> Vec<EpisodeRow> {
+    let first_scored = episodes.len().saturating_sub(scored_last);
+    episodes
+        .iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let place = Place {
+                episode: k,
+                scored: k >= first_scored,
+                ..place.clone()
+            };
+            EpisodeRow::new(&place, e, reading)
+        })
+        .collect()
+}
+
 /// Runs Experiment 1; `progress` hears of every finished episode.
 pub fn run_stop(
     opts: &StopOptions,
@@ -80,29 +140,38 @@ pub fn run_stop(
     let mut summaries = Vec::new();
     let mut runs = Vec::new();
     for &schedule in &opts.schedules {
-        agent.set_schedule(schedule);
         let mut trials = Vec::new();
+        let mut rows = Vec::new();
         for trial in 0..opts.trials {
-            let seed = opts.seed.wrapping_mul(1000).wrapping_add(trial as u64);
-            let control = ControlParams {
+            let seed = trial_seed(opts.seed, Experiment::Exp1, trial);
+            let episodes = stop_trial(
+                &mut agent,
+                schedule,
+                opts.episodes,
                 seed,
-                ..opts.control
+                &opts.task,
+                opts.control,
+                |e| progress(schedule, e),
+            )?;
+            let place = Place {
+                experiment: Experiment::Exp1,
+                target_ms: None,
+                demons: opts.demons,
+                trial,
+                condition: schedule.name(),
+                episode: 0,
+                scored: true,
             };
-            agent.set_controller(Box::new(SarsaLambda::new(2, 2, control)?))?;
-            let task = EmergencyStopParams {
-                seed,
-                ..opts.task.clone()
-            };
-            let mut env = EmergencyStop::new(task, Clock::new())?;
-            let mut episodes = Vec::with_capacity(opts.episodes);
-            for _ in 0..opts.episodes {
-                let e = agent.run_episode(&mut env)?;
-                progress(schedule, &e);
-                episodes.push(e);
-            }
+            rows.extend(trial_rows(
+                place,
+                &episodes,
+                opts.scored_last,
+                Some(opts.task.reward_from),
+            ));
             trials.push(episodes);
         }
-        summaries.push(summarise(schedule.name(), opts.demons, &trials));
+        let refs: Vec<&EpisodeRow> = rows.iter().collect();
+        summaries.push(summarise(schedule.name(), opts.demons, &refs));
         runs.push((schedule, trials));
     }
     Ok(StopRun {
@@ -114,7 +183,7 @@ pub fn run_stop(
 /// What Experiment 1 produced.
 #[derive(Clone, Debug)]
 pub struct StopRun {
-    /// One summary per schedule.
+    /// One summary per schedule, over each trial's last `scored_last` episodes.
     pub summaries: Vec<ScheduleSummary>,
     /// Per schedule, its trials' episodes.
     pub trials: Vec<(Schedule, Vec<Vec<EpisodeRecord>>)>,

@@ -118,6 +118,20 @@ impl Columns {
     }
 }
 
+impl Columns {
+    /// Writes every page of the buffer once (its own values back), so that
+    /// none is left to be faulted in by a later step.
+    pub fn make_resident(&mut self) {
+        const PAGE_FLOATS: usize = 1024;
+        for i in (0..self.len()).step_by(PAGE_FLOATS) {
+            let p: *mut f32 = &mut self[i];
+            // SAFETY: `p` points at an element of this buffer, borrowed mutably;
+            // volatile so that writing a value back is not optimised away.
+            unsafe { std::ptr::write_volatile(p, std::ptr::read_volatile(p)) };
+        }
+    }
+}
+
 impl Deref for Columns {
     type Target = [f32];
     fn deref(&self) -> &[f32] {

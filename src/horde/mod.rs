@@ -212,6 +212,18 @@ impl Horde {
             .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
     }
 
+    /// Faults every page of the weights in (a write to each), so that the
+    /// first step over features not yet seen pays no page faults: timing
+    /// experiments start here from equally resident weights.
+    pub fn make_resident(&mut self) {
+        for b in self.groups.iter_mut().flat_map(|g| &mut g.blocks) {
+            b.w.make_resident();
+            if let Some(g) = &mut b.gtd {
+                g.h.make_resident();
+            }
+        }
+    }
+
     /// Learning steps taken.
     pub fn steps(&self) -> u64 {
         self.steps

@@ -13,11 +13,12 @@ use proptest::prelude::*;
 
 use crate::common::{Draw, Lcg, Tape};
 
-const COMMANDS: [&str; 8] = [
+const COMMANDS: [&str; 9] = [
     "bench",
     "stop",
     "impact",
     "reproduce",
+    "merge",
     "calibrate",
     "learn",
     "evaluate",
@@ -57,7 +58,18 @@ fn flags(command: &str) -> &'static [&'static str] {
             "--threads",
             "--json",
         ],
-        "reproduce" => &["--out", "--full", "--seed", "--quiet"],
+        "reproduce" => &[
+            "--out",
+            "--paper",
+            "--full",
+            "--reward-from",
+            "--seed",
+            "--resume",
+            "--shard",
+            "--calibrate-only",
+            "--quiet",
+        ],
+        "merge" => &["--out"],
         "calibrate" => &["--targets", "--threads", "--demons-file", "--json"],
         "learn" => &[
             "--demons-file",
@@ -138,7 +150,12 @@ const NUMBERS: [&str; 26] = [
     " ",
 ];
 
-const WORDS: [&str; 27] = [
+const WORDS: [&str; 32] = [
+    "1/2",
+    "2/2",
+    "0/3",
+    "onset",
+    "observation",
     "demons/nexting.toml",
     "demons/arm.toml",
     "demons/missing.toml",
@@ -184,6 +201,8 @@ fn value(rng: &mut impl Draw, flag: &str) -> String {
             | "--out"
             | "--schedule"
             | "--method"
+            | "--shard"
+            | "--reward-from"
     );
     let pool: &[&str] = if numeric == (rng.unit() < 0.7) {
         &NUMBERS

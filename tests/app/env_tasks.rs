@@ -11,16 +11,24 @@ use std::time::Duration;
 use horde::clock::{Clock, ManualClock, Time};
 use horde::env::{
     AsyncEnv, EMERGENCY, EmergencyStop, EmergencyStopParams, EndReason, EpisodeLog, HallwayParams,
-    HallwayWorld, ImpactParams, ImpactPrevention, LEFT, MOVE, NORMAL, OPENING, STOP,
+    HallwayWorld, ImpactParams, ImpactPrevention, LEFT, MOVE, NORMAL, OPENING, RewardReading, STOP,
     SyncEmergencyStop, SyncEmergencyStopParams, SyncEnv, UP, WALL,
 };
 
 use crate::common::Lcg;
 
 fn stop_env(seed: u64) -> (EmergencyStop<ManualClock>, ManualClock) {
+    stop_env_reading(seed, RewardReading::Onset)
+}
+
+fn stop_env_reading(
+    seed: u64,
+    reward_from: RewardReading,
+) -> (EmergencyStop<ManualClock>, ManualClock) {
     let clock = ManualClock::new();
     let params = EmergencyStopParams {
         seed,
+        reward_from,
         ..Default::default()
     };
     (EmergencyStop::new(params, clock.clone()).unwrap(), clock)
@@ -148,17 +156,22 @@ fn random_episode(
 }
 
 #[test]
-fn async_stop_rewards_add_up_to_minus_the_microseconds_from_the_first_emergency_observation_to_stop()
- {
+fn async_stop_rewards_add_up_to_minus_the_microseconds_in_emergency_by_either_reading() {
     let mut rng = Lcg(7);
-    for seed in 0..50 {
-        let (mut env, clock) = stop_env(seed);
+    for (seed, reading) in (0..100).map(|s| {
+        let r = [RewardReading::Onset, RewardReading::Observation][s as usize % 2];
+        (s, r)
+    }) {
+        let (mut env, clock) = stop_env_reading(seed, reading);
         let (total, normal_stops) = random_episode(&mut env, &clock, &mut rng, (seed % 4) as usize);
         let log = env.log();
         let end = log.end.unwrap();
         assert_eq!(end.reason, EndReason::Stopped);
-        let seen = log.stimulus_observed.unwrap();
-        let expected = -end.time.micros_since(seen) - normal_stops as f64;
+        let from = match reading {
+            RewardReading::Onset => log.onset.unwrap(),
+            RewardReading::Observation => log.stimulus_observed.unwrap(),
+        };
+        let expected = -end.time.micros_since(from) - normal_stops as f64;
         assert!(
             (total - expected).abs() < 1e-6,
             "seed {seed}: rewards {total}, expected {expected}"
@@ -193,7 +206,8 @@ fn async_stop_reaching_the_end_of_range_is_a_failed_stop() {
     assert_eq!(log.deadline, Some(end.time));
     let seen = log.stimulus_observed.unwrap();
     assert!(seen >= onset);
-    assert!((total - -end.time.micros_since(seen)).abs() < 1e-6);
+    // The time actually spent in Emergency, from the onset.
+    assert!((total - -end.time.micros_since(onset)).abs() < 1e-6);
     // A stop after the end is recorded, has no effect and is no response.
     let late = env.act(STOP).unwrap();
     assert_eq!(env.log().actions.last().unwrap().time, late);
@@ -216,10 +230,12 @@ fn reaction_time_splits_at_the_first_observation_of_the_onset() {
     assert_eq!(r.total_us(), 20_000.0);
     assert_eq!(r.onset_to_observation_us(), Some(7_000.0));
     assert_eq!(r.observation_to_action_us(), Some(13_000.0));
-    // The terminal observation hands out the last 13 ms of Emergency.
+    // The terminal observation hands out the last 13 ms of Emergency (the
+    // first 7 came with the observation that showed it).
     let o = env.observe().unwrap();
     assert!(o.terminated);
     assert_eq!(o.reward, -13_000.0);
+    assert_eq!(env.log().reward, -20_000.0);
 
     // With random cycles the parts still add up to the whole.
     // (A stop sent at random in Normal that lands after the onset has no split.)
@@ -250,10 +266,10 @@ fn a_stop_sent_before_the_emergency_was_seen_is_a_normal_stop_wherever_it_lands(
     assert_eq!(env.log().reaction(), None);
     assert!(!env.log().ended());
     clock.advance(Duration::from_millis(3));
-    let o = env.observe().unwrap(); // 4 ms into Emergency, now seen; costs start here
+    let o = env.observe().unwrap(); // 4 ms into Emergency, now seen: the 4 ms cost
     assert_eq!(
         (o.control_state, o.reward, o.terminated),
-        (EMERGENCY, -1.0, false)
+        (EMERGENCY, -1.0 - 4_000.0, false)
     );
     clock.advance(Duration::from_millis(5));
     env.act(STOP).unwrap();
@@ -507,8 +523,8 @@ fn hardwired_controller_stops_within_one_cycle_of_the_press() {
     assert!(r.total_us() <= 250.0, "reaction {} us", r.total_us());
     assert_eq!(r.observation_to_action_us(), Some(0.0));
     assert_eq!(log.end.unwrap().reason, EndReason::Stopped);
-    // Time costs from the first observation of the press, and the stop left at once.
-    assert_eq!(log.reward, -r.observation_to_action_us().unwrap());
+    // Time costs from the press, and the stop left at once after its observation.
+    assert!((log.reward - -r.total_us()).abs() < 1e-6);
 }
 
 fn hallway(params: HallwayParams) -> (HallwayWorld<ManualClock>, ManualClock) {
@@ -525,38 +541,44 @@ fn hallway_wall_hit_gives_minus_one_and_stops() {
     env.act(LEFT).unwrap(); // 0.1 m from the wall at 1 m/s
     clock.advance_secs(0.05);
     let o = env.observe().unwrap();
-    assert_eq!(o.reward, 0.0);
+    assert!((o.reward - -0.05).abs() < 1e-9, "time costs 1 per second");
     assert!((o.sensors[1] - 0.05).abs() < 1e-9);
     clock.advance_secs(0.2);
     let o = env.observe().unwrap();
-    assert_eq!(o.reward, -1.0, "one hit");
+    assert!((o.reward - -1.2).abs() < 1e-9, "one hit, and the time");
     assert_eq!(o.sensors[1], 0.0, "at the wall");
     assert!(!o.terminated);
     clock.advance_secs(0.2);
     let o = env.observe().unwrap();
-    assert_eq!(
-        (o.reward, o.sensors[1]),
-        (0.0, 0.0),
-        "stopped, no further reward"
-    );
-    env.act(LEFT).unwrap(); // pushing into the wall: another hit at once
-    assert_eq!(env.observe().unwrap().reward, -1.0);
+    assert_eq!(o.sensors[1], 0.0, "stopped");
+    assert!((o.reward - -0.2).abs() < 1e-9, "no further hit, only time");
+    // Pushing into the wall it rests against, however often, costs nothing
+    // more: the reward does not grow with the agent's rate of acting.
+    for _ in 0..1000 {
+        env.act(LEFT).unwrap();
+    }
+    assert_eq!(env.observe().unwrap().reward, 0.0);
     // Up to the top wall: overshooting the opening, then hitting the top.
     env.act(UP).unwrap();
     clock.advance_secs(1.0);
     let o = env.observe().unwrap();
-    assert_eq!((o.reward, o.sensors[2]), (-1.0, 1.0));
-    // The agent can never come back down: the time limit ends the episode and
-    // charges the whole limit.
+    assert_eq!(o.sensors[2], 1.0);
+    assert!(
+        (o.reward - -2.0).abs() < 1e-9,
+        "the top wall's hit, and the time"
+    );
+    // The agent can never come back down: the time limit ends the episode,
+    // and the episode's rewards add up to the whole limit and the two hits.
     clock.advance_secs(3.0);
     let o = env.observe().unwrap();
     assert!(o.terminated);
-    assert_eq!(o.reward, -3.0);
+    assert!((o.reward - -1.55).abs() < 1e-9);
+    assert!((env.log().reward - -5.0).abs() < 1e-9);
     assert_eq!(env.log().end.unwrap().reason, EndReason::TimeLimit);
 }
 
 #[test]
-fn hallway_terminal_reward_is_proportional_to_the_episode_duration() {
+fn hallway_rewards_add_up_to_minus_the_cost_of_the_episode_duration() {
     for (seed, cost) in [(0, 1.0), (1, 1.0), (2, 2.5), (3, 10.0)] {
         for delay in [0.001, 0.03, 0.07] {
             let (mut env, clock) = hallway(HallwayParams {
@@ -576,19 +598,24 @@ fn hallway_terminal_reward_is_proportional_to_the_episode_duration() {
                 (0.0, OPENING),
                 "the opening shows"
             );
-            assert_eq!(o.reward, 0.0);
+            let first = o.reward;
+            assert!(
+                (first - -cost * (to_opening + delay)).abs() < 1e-7,
+                "time costs as it passes: {first} at {cost}/s over {} s",
+                to_opening + delay
+            );
             env.act(LEFT).unwrap();
             clock.advance_secs(1.0);
             let o = env.observe().unwrap();
             assert!(o.terminated);
+            let total = o.reward + first;
             let log = env.log();
             assert_eq!(log.end.unwrap().reason, EndReason::Terminal);
             let duration = to_opening + delay + (l.start_x + 0.2) / 1.0;
             assert!((log.duration().unwrap().as_secs_f64() - duration).abs() < 1e-8);
             assert!(
-                (o.reward - -cost * duration).abs() < 1e-7,
-                "reward {} for {duration} s at {cost}/s",
-                o.reward
+                (total - -cost * duration).abs() < 1e-7,
+                "reward {total} for {duration} s at {cost}/s"
             );
             // The onset is the instant the opening's edge was reached; the response is left.
             let r = log.reaction().unwrap();
@@ -608,7 +635,12 @@ fn hallway_a_late_turn_misses_the_opening() {
     env.act(LEFT).unwrap();
     clock.advance_secs(0.2);
     let o = env.observe().unwrap();
-    assert_eq!((o.reward, o.terminated), (-1.0, false));
+    assert!(!o.terminated, "the wall, not the terminal");
+    assert!(
+        (o.reward - -1.2).abs() < 1e-7,
+        "a hit and 0.2 s: {}",
+        o.reward
+    );
 }
 
 #[test]

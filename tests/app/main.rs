@@ -14,4 +14,5 @@ mod data_cli;
 mod env_tasks;
 mod figures;
 mod no_panic;
+mod reproduce;
 mod soak;

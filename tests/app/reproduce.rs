@@ -1,0 +1,203 @@
+//! A tiny reproduction run whole, in two shards merged, and stopped part way
+//! then resumed: the same units, onsets and episode counts every way.
+
+use std::collections::BTreeMap;
+use std::ops::ControlFlow;
+use std::path::Path;
+
+use horde::experiment::{
+    Calibration, Experiment, Load, Manifest, Outcome, Progress, Protocol, Quiet, ReproduceOptions,
+    RunDir, Shard, Unit, UnitId, merge, reproduce, units,
+};
+use horde::schedule::Schedule;
+
+/// Two loads (none, and 300 demons), two schedules, a few short episodes.
+fn tiny() -> Protocol {
+    let mut p = Protocol::quick();
+    p.name = "tiny".into();
+    p.targets_ms = vec![0.0, 0.05];
+    p.schedules = vec![Schedule::Standard, Schedule::Reactive];
+    p.trials = 2;
+    p.episodes = 3;
+    p.scored_last = 2;
+    p.participants = 1;
+    p.test_episodes = 2;
+    p.impact.training_episodes = 1;
+    p.impact_load = 1;
+    p.hallway_loads = vec![1];
+    p.hallway_episodes = 2;
+    p.hallway.time_limit = 0.3;
+    p
+}
+
+/// A run directory with the tiny protocol's manifest (fixed loads, no calibration).
+fn calibrated(dir: &Path) -> Manifest {
+    let protocol = tiny();
+    let manifest = Manifest {
+        calibration: Calibration {
+            threads: 1,
+            measured: vec![],
+            intercept_ms: 0.0,
+            per_demon_us: 0.0,
+            loads: [(0.0, 0), (0.05, 300)]
+                .into_iter()
+                .map(|(target_ms, demons)| Load {
+                    target_ms,
+                    demons,
+                    weight_bytes: 0,
+                })
+                .collect(),
+        },
+        protocol,
+        seed: 5,
+        calibration_seconds: 0.0,
+    };
+    RunDir::new(dir).create(&manifest).unwrap();
+    manifest
+}
+
+fn options(dir: &Path, shard: Shard) -> ReproduceOptions {
+    let mut o = ReproduceOptions::new(dir, tiny());
+    o.seed = 5;
+    o.resume = true;
+    o.shard = shard;
+    o
+}
+
+/// Per unit: its episode count and its episodes' onsets (Experiment 1's come
+/// from the seed alone; the others' depend on the agent's timing).
+fn fingerprint(units: &BTreeMap<UnitId, Unit>) -> BTreeMap<UnitId, (usize, Vec<Option<f64>>)> {
+    units
+        .iter()
+        .map(|(id, u)| {
+            let onsets = if id.experiment == Experiment::Exp1 {
+                u.episodes.iter().map(|e| e.onset_ms).collect()
+            } else {
+                vec![]
+            };
+            (id.clone(), (u.episodes.len(), onsets))
+        })
+        .collect()
+}
+
+#[test]
+fn two_shards_merged_hold_the_units_onsets_and_episodes_of_one_run() {
+    let root = tempfile_dir("shards");
+    let whole = root.join("whole");
+    let manifest = calibrated(&whole);
+    let Outcome::Complete(one) = reproduce(&options(&whole, Shard::ALL), &mut Quiet).unwrap()
+    else {
+        panic!("the whole run completes");
+    };
+    let expected = units(&manifest.protocol, manifest.seed);
+    assert_eq!(one.units, expected.len());
+
+    let shards: Vec<_> = (1..=2)
+        .map(|k| {
+            let dir = root.join(format!("shard{k}"));
+            calibrated(&dir);
+            let outcome =
+                reproduce(&options(&dir, Shard { index: k, count: 2 }), &mut Quiet).unwrap();
+            assert!(
+                matches!(outcome, Outcome::Partial { .. }),
+                "one shard is not the run"
+            );
+            dir
+        })
+        .collect();
+    let a = RunDir::new(&shards[0]).units().unwrap();
+    let b = RunDir::new(&shards[1]).units().unwrap();
+    assert!(a.keys().all(|k| !b.contains_key(k)), "shards share no unit");
+    let merged_dir = root.join("merged");
+    let merged = merge(&shards, &merged_dir).unwrap();
+    assert_eq!(merged.units, one.units);
+    let whole_units = RunDir::new(&whole).units().unwrap();
+    let merged_units = RunDir::new(&merged_dir).units().unwrap();
+    assert_eq!(
+        whole_units.keys().collect::<Vec<_>>(),
+        expected
+            .iter()
+            .collect::<std::collections::BTreeSet<_>>()
+            .into_iter()
+            .collect::<Vec<_>>()
+    );
+    assert_eq!(fingerprint(&whole_units), fingerprint(&merged_units));
+    for file in [
+        "summary.json",
+        "report.md",
+        "exp1_episodes.csv",
+        "fig_hallway.svg",
+    ] {
+        assert!(merged_dir.join(file).is_file(), "{file}");
+    }
+    // A merge of one shard alone names what is missing.
+    let e = merge(&shards[..1], &root.join("half"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("missing"), "{e}");
+}
+
+/// Stops the run after `after` units; counts the units it heard of.
+struct StopAfter {
+    after: usize,
+    seen: Vec<UnitId>,
+}
+
+impl Progress for StopAfter {
+    fn phase(&mut self, _: &str, _: u64) {}
+    fn tick(&mut self) {}
+    fn unit_done(&mut self, id: &UnitId) -> ControlFlow<()> {
+        self.seen.push(id.clone());
+        if self.seen.len() >= self.after {
+            ControlFlow::Break(())
+        } else {
+            ControlFlow::Continue(())
+        }
+    }
+}
+
+#[test]
+fn a_run_stopped_part_way_and_resumed_ends_with_every_unit_exactly_once() {
+    let root = tempfile_dir("resume");
+    let manifest = calibrated(&root);
+    let total = units(&manifest.protocol, manifest.seed).len();
+    let mut first = StopAfter {
+        after: 3,
+        seen: vec![],
+    };
+    let outcome = reproduce(&options(&root, Shard::ALL), &mut first).unwrap();
+    assert!(matches!(outcome, Outcome::Partial { done: 3, total: t } if t == total));
+    let before = RunDir::new(&root).units().unwrap();
+    let mut rest = StopAfter {
+        after: usize::MAX,
+        seen: vec![],
+    };
+    let outcome = reproduce(&options(&root, Shard::ALL), &mut rest).unwrap();
+    assert!(matches!(outcome, Outcome::Complete(_)));
+    assert_eq!(
+        rest.seen.len(),
+        total - 3,
+        "the resumed run ran only what was missing"
+    );
+    let mut all: Vec<UnitId> = first.seen.iter().chain(&rest.seen).cloned().collect();
+    all.sort();
+    all.dedup();
+    assert_eq!(all.len(), total, "every unit ran exactly once");
+    let after = RunDir::new(&root).units().unwrap();
+    assert_eq!(after.len(), total);
+    for (id, unit) in &before {
+        assert_eq!(&after[id], unit, "{id} was kept, not run again");
+    }
+    // Resuming with other settings is refused, naming the run.
+    let mut other = options(&root, Shard::ALL);
+    other.seed = 6;
+    let e = reproduce(&other, &mut Quiet).unwrap_err().to_string();
+    assert!(e.contains("tiny"), "{e}");
+}
+
+fn tempfile_dir(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("horde-reproduce-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}

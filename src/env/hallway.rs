@@ -9,8 +9,8 @@
 //!
 //! Two actions, [`UP`] and [`LEFT`], set the direction of motion at `speed`;
 //! the agent keeps moving until the other action arrives, it hits a wall
-//! (reward -1, it stops there; pushing into a wall it rests against costs
-//! nothing more), or it reaches the terminal square ([`EndReason::Terminal`]).
+//! (reward -1, it stops there; pushing into a wall it rests against is
+//! another hit), or it reaches the terminal square ([`EndReason::Terminal`]).
 //! Time costs `duration_cost` per second as it passes, handed out by each
 //! observation for the time since the one before, so an episode's rewards
 //! add up to `-duration_cost * (t_end - t_0) - hits` however often the agent
@@ -306,15 +306,11 @@ impl<C: TimeSource> HallwayWorld<C> {
                     } else {
                         p.length
                     };
-                    if t > ep.t {
-                        ep.pending -= 1.0;
-                    }
+                    ep.pending -= 1.0;
                 }
                 (Event::Hit, _) => {
                     ep.x = 0.0;
-                    if t > ep.t {
-                        ep.pending -= 1.0;
-                    }
+                    ep.pending -= 1.0;
                 }
                 (Event::Terminal, _) => {
                     ep.x = -p.corridor;
@@ -407,7 +403,7 @@ impl<C: TimeSource> AsyncEnv for HallwayWorld<C> {
             (ep.x, ep.y) = ep.position(now, p);
             ep.t = now;
             ep.dir = Some(dir);
-            // A push into a wall the agent rests against stops it at once, at no cost.
+            // A push into a wall the agent rests against is a hit at once.
             self.advance(now);
         }
         Ok(now)

@@ -53,10 +53,11 @@ pub struct Protocol {
     pub hallway_episodes: usize,
     /// Hallway World's task.
     pub hallway: HallwayParams,
-    /// Hallway World's control learner. The paper names none; greedy SARSA
-    /// with zero initial values settles against the left wall (one wall
-    /// observation stands for below the opening, above it and at the wall),
-    /// so this one explores: epsilon-greedy, 0.05.
+    /// Hallway World's control learner. The paper names none: SARSA(lambda)
+    /// as in Experiment 1 but with gamma 0.99 (at 0.9 per step of 25 ms the
+    /// one-second time limit is discounted away) and epsilon-greedy 0.05
+    /// (one wall observation stands for below the opening, above it and at
+    /// the wall, and a greedy learner settles on whichever it saw last).
     pub hallway_control: ControlParams,
 }
 
@@ -95,7 +96,11 @@ impl Protocol {
             hallway_trials: 1,
             hallway_episodes: 20,
             hallway: fast_hallway(),
-            hallway_control: ControlParams::default().with_policy(Policy::EpsilonGreedy(0.05)),
+            hallway_control: ControlParams {
+                gamma: 0.99,
+                ..ControlParams::default()
+            }
+            .with_policy(Policy::EpsilonGreedy(0.05)),
         }
     }
 

@@ -567,8 +567,10 @@ fn report(s: &Summary) -> String {
     }
     let _ = writeln!(
         r,
-        "\nConcurrent acts on every observation, microseconds apart, while its horde learns on another thread: it reaches the opening's answer fastest at every load. \
-         (Earlier builds charged -1 for every push into a wall the agent rested against, so an agent that acts every microsecond ran up thousands of hits; a push now costs only when it runs into the wall.)\n\n\
+        "\nThe learner is SARSA(lambda) with gamma 0.99, epsilon-greedy 0.05 (the paper names none for this task). \
+         Concurrent acts every millisecond while its horde learns on another thread, so it turns within a millisecond of seeing the opening at every load. \
+         Every push into a wall is a hit (-1, the paper's rule): before a learner has learned, an order that acts a thousand times a second runs up a hit for each push, \
+         which is why an earlier run of 4 episodes gave concurrent a mean reward near -1,500; with 20 episodes it learns within the first few and never rests against a wall.\n\n\
          ![opening rate](fig_hallway.svg)\n"
     );
     let d = &s.direction;

@@ -21,11 +21,12 @@ pub struct HordeBuilder {
 }
 
 impl HordeBuilder {
-    /// Adds a demon after checking it; it is batched unless its learner keeps
-    /// per-weight state of its own (Autostep), which then runs unbatched in the same step.
+    /// Adds a demon after checking it; it is batched if the groups have a
+    /// kernel for its learner ([`Learner::batched`]), else it runs per demon
+    /// in the same step (Autostep, whose step sizes are per weight).
     pub fn add(&mut self, spec: DemonSpec) -> Result<DemonId> {
         spec.validate(self.count, self.features.sensors())?;
-        if spec.answer.learner == Learner::Autostep {
+        if !spec.answer.learner.batched() {
             let (n, m) = (self.features.len(), self.features.max_active());
             return Ok(self.add_custom(Box::new(PlainDemon::with_active(spec, n, m)?)));
         }

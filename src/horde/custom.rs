@@ -10,10 +10,7 @@ use serde::{Deserialize, Serialize};
 
 use super::DemonSpec;
 use crate::error::{Error, Result};
-use crate::learn::{
-    AutostepParams, AutostepTd, GtdLambda, Learner, OffPolicySignals, StepSize, TdLambda,
-    TransitionSignals, TrueOnlineTd,
-};
+use crate::learn::{LearnStep, OffPolicySignals, PredictionLearner};
 use crate::question::ActionTaken;
 
 /// One step of experience, as every demon of a horde sees it.
@@ -88,19 +85,12 @@ pub trait Demon: Send {
     }
 }
 
-#[derive(Clone, Debug, Serialize, Deserialize)]
-enum PlainLearner {
-    Td(TdLambda),
-    TrueOnline(TrueOnlineTd),
-    Gtd(GtdLambda),
-    Autostep(AutostepTd),
-}
-
-/// A [`DemonSpec`] learned with its own dense f64 weights and trace: the reference.
-#[derive(Clone, Debug)]
+/// A [`DemonSpec`] learned with its own dense f64 weights and trace: the
+/// reference, over any learner's [`PredictionLearner`].
+#[derive(Debug)]
 pub struct PlainDemon {
     spec: DemonSpec,
-    learner: PlainLearner,
+    learner: Box<dyn PredictionLearner>,
     /// gamma_t lambda_t at the current state.
     trace_decay: f64,
     /// alpha_t at the current state.
@@ -127,22 +117,10 @@ impl PlainDemon {
                 "a plain demon cannot follow a control demon; add it to a horde as a batched demon",
             ));
         }
-        let learner = match spec.answer.learner {
-            Learner::Td(trace) => PlainLearner::Td(TdLambda::new(features, trace)?),
-            Learner::TrueOnline => PlainLearner::TrueOnline(TrueOnlineTd::new(features)?),
-            Learner::Gtd => PlainLearner::Gtd(GtdLambda::new(features)?),
-            Learner::Autostep => {
-                let alpha_0 = match spec.answer.step_size {
-                    StepSize::Fixed(a) => a,
-                    StepSize::PerActive(a) => a / max_active.max(1) as f64,
-                };
-                let params = AutostepParams {
-                    alpha_0,
-                    ..AutostepParams::defaults(features)
-                };
-                PlainLearner::Autostep(AutostepTd::with_params(features, params)?)
-            }
-        };
+        let learner = spec
+            .answer
+            .learner
+            .per_demon(&spec.answer, features, max_active)?;
         Ok(PlainDemon {
             spec,
             learner,
@@ -161,20 +139,24 @@ impl PlainDemon {
 
     /// The demon's weights.
     pub fn weights(&self) -> &[f64] {
-        match &self.learner {
-            PlainLearner::Td(l) => &l.w,
-            PlainLearner::TrueOnline(l) => &l.w,
-            PlainLearner::Gtd(l) => &l.w,
-            PlainLearner::Autostep(l) => &l.w,
-        }
+        self.learner.weights()
     }
 
     fn predict(&self, x: &[u32]) -> f64 {
-        match &self.learner {
-            PlainLearner::Td(l) => l.predict(x),
-            PlainLearner::TrueOnline(l) => l.predict(x),
-            PlainLearner::Gtd(l) => l.predict(x),
-            PlainLearner::Autostep(l) => l.predict(x),
+        self.learner.predict(x)
+    }
+}
+
+impl Clone for PlainDemon {
+    fn clone(&self) -> Self {
+        PlainDemon {
+            spec: self.spec.clone(),
+            learner: self.learner.boxed_clone(),
+            trace_decay: self.trace_decay,
+            alpha: self.alpha,
+            prediction: self.prediction,
+            updates: self.updates,
+            frozen: self.frozen,
         }
     }
 }
@@ -185,12 +167,7 @@ impl Demon for PlainDemon {
     }
 
     fn start(&mut self, x: &[u32], _observation: &[f64]) {
-        match &mut self.learner {
-            PlainLearner::Td(l) => l.start(),
-            PlainLearner::TrueOnline(l) => l.start(),
-            PlainLearner::Gtd(l) => l.start(),
-            PlainLearner::Autostep(l) => l.start(),
-        }
+        self.learner.start();
         self.trace_decay = 0.0;
         self.alpha = self.spec.answer.step_size.at(x.len());
         self.prediction = self.predict(x);
@@ -204,12 +181,7 @@ impl Demon for PlainDemon {
         } else {
             q.continuation.eval(o)
         };
-        let s = TransitionSignals {
-            trace_decay: self.trace_decay,
-            alpha: self.alpha,
-            reward: q.cumulant.eval(o) + (1.0 - gamma) * q.terminal.eval(o),
-            gamma,
-        };
+        let reward = q.cumulant.eval(o) + (1.0 - gamma) * q.terminal.eval(o);
         // The horde checked the ratio before any demon learned.
         let rho = q
             .policy
@@ -219,36 +191,31 @@ impl Demon for PlainDemon {
         // Containment, as in the batched groups: a demon whose TD error is not
         // finite learns nothing from then on, so its weights keep their values.
         // `self.prediction` is v(x_t) under the current weights.
-        let delta = s.reward + gamma * self.predict(x_tp1) - self.prediction;
+        let delta = reward + gamma * self.predict(x_tp1) - self.prediction;
         if !delta.is_finite() {
             self.frozen.get_or_insert(self.updates);
         }
         let step = self.updates;
         self.updates += 1;
-        self.trace_decay = gamma * lambda;
+        let trace_decay = std::mem::replace(&mut self.trace_decay, gamma * lambda);
         if self.frozen.is_some() {
             self.alpha = self.spec.answer.step_size.at(x_tp1.len());
             self.prediction = self.predict(x_tp1);
             return;
         }
-        match &mut self.learner {
-            PlainLearner::Td(l) => l.update_off_policy(x_t, x_tp1, s, rho),
-            PlainLearner::TrueOnline(l) => l.update(x_t, x_tp1, s),
-            PlainLearner::Gtd(l) => l.update(
-                x_t,
-                x_tp1,
-                OffPolicySignals {
-                    rho,
-                    trace_decay: s.trace_decay,
-                    alpha: s.alpha,
-                    beta: self.spec.answer.secondary_step_size.at(x_t.len()),
-                    reward: s.reward,
-                    gamma,
-                    lambda_next: lambda,
-                },
-            ),
-            PlainLearner::Autostep(l) => l.update(x_t, x_tp1, s.trace_decay, s.reward, gamma),
-        };
+        self.learner.learn(&LearnStep {
+            x_t,
+            x_tp1,
+            signals: OffPolicySignals {
+                rho,
+                trace_decay,
+                alpha: self.alpha,
+                beta: self.spec.answer.secondary_step_size.at(x_t.len()),
+                reward,
+                gamma,
+                lambda_next: lambda,
+            },
+        });
         self.alpha = self.spec.answer.step_size.at(x_tp1.len());
         self.prediction = self.predict(x_tp1);
         if !self.prediction.is_finite() {
@@ -267,7 +234,8 @@ impl Demon for PlainDemon {
 
     fn save_state(&self) -> Option<Vec<u8>> {
         crate::checkpoint::to_bytes(&PlainState {
-            learner: self.learner.clone(),
+            kind: self.learner.kind().to_string(),
+            learner: self.learner.save(),
             trace_decay: self.trace_decay,
             alpha: self.alpha,
             prediction: self.prediction,
@@ -281,10 +249,19 @@ impl Demon for PlainDemon {
         let what = || format!("demon '{}'", self.spec.name);
         let s: PlainState = crate::checkpoint::from_bytes(state)
             .map_err(|e| Error::invalid(what(), e.to_string()))?;
-        if let Some(why) = self.learner.mismatch(&s.learner) {
-            return Err(Error::invalid(what(), why));
+        if s.kind != self.learner.kind() {
+            return Err(Error::invalid(
+                what(),
+                format!(
+                    "the saved state is a {} demon's, this demon learns by {}",
+                    s.kind,
+                    self.learner.kind()
+                ),
+            ));
         }
-        self.learner = s.learner;
+        self.learner
+            .load(&s.learner)
+            .map_err(|e| Error::invalid(what(), e.to_string()))?;
         self.trace_decay = s.trace_decay;
         self.alpha = s.alpha;
         self.prediction = s.prediction;
@@ -297,50 +274,13 @@ impl Demon for PlainDemon {
 /// What a [`PlainDemon`] saves.
 #[derive(Serialize, Deserialize)]
 struct PlainState {
-    learner: PlainLearner,
+    /// The learner's [`PredictionLearner::kind`].
+    kind: String,
+    /// What it saved.
+    learner: Vec<u8>,
     trace_decay: f64,
     alpha: f64,
     prediction: f64,
     updates: u64,
     frozen: Option<u64>,
-}
-
-impl PlainLearner {
-    fn kind(&self) -> &'static str {
-        match self {
-            PlainLearner::Td(_) => "TD(lambda)",
-            PlainLearner::TrueOnline(_) => "true online TD(lambda)",
-            PlainLearner::Gtd(_) => "GTD(lambda)",
-            PlainLearner::Autostep(_) => "Autostep TD(lambda)",
-        }
-    }
-
-    /// Why `other` cannot be this learner's state, if it cannot.
-    fn mismatch(&self, other: &PlainLearner) -> Option<String> {
-        let fits = match (self, other) {
-            (PlainLearner::Td(a), PlainLearner::Td(b)) => {
-                a.trace == b.trace && a.w.len() == b.w.len() && a.e.len() == b.e.len()
-            }
-            (PlainLearner::TrueOnline(a), PlainLearner::TrueOnline(b)) => {
-                a.w.len() == b.w.len() && a.e.len() == b.e.len()
-            }
-            (PlainLearner::Gtd(a), PlainLearner::Gtd(b)) => {
-                a.w.len() == b.w.len() && a.h.len() == b.h.len() && a.e.len() == b.e.len()
-            }
-            (PlainLearner::Autostep(a), PlainLearner::Autostep(b)) => a.same_shape(b),
-            _ => {
-                return Some(format!(
-                    "the saved state is a {} demon's, this demon learns by {}",
-                    other.kind(),
-                    self.kind()
-                ));
-            }
-        };
-        (!fits).then(|| {
-            format!(
-                "the saved {} state has another feature count, trace or parameters than this demon's",
-                self.kind()
-            )
-        })
-    }
 }

@@ -282,3 +282,28 @@ impl AutostepTd {
         delta
     }
 }
+
+impl super::PredictionLearner for AutostepTd {
+    fn kind(&self) -> &'static str {
+        "Autostep TD(lambda)"
+    }
+    fn weights(&self) -> &[f64] {
+        &self.w
+    }
+    fn start(&mut self) {
+        AutostepTd::start(self);
+    }
+    fn learn(&mut self, step: &super::LearnStep<'_>) -> f64 {
+        let s = step.signals;
+        self.update(step.x_t, step.x_tp1, s.trace_decay, s.reward, s.gamma)
+    }
+    fn save(&self) -> Vec<u8> {
+        super::save_learner(self)
+    }
+    fn load(&mut self, bytes: &[u8]) -> Result<()> {
+        super::load_learner(self, bytes, self.kind(), |a, b| a.same_shape(b))
+    }
+    fn boxed_clone(&self) -> Box<dyn super::PredictionLearner> {
+        Box::new(self.clone())
+    }
+}

@@ -322,3 +322,29 @@ impl OffPolicyTd {
         delta
     }
 }
+
+impl super::PredictionLearner for GtdLambda {
+    fn kind(&self) -> &'static str {
+        "GTD(lambda)"
+    }
+    fn weights(&self) -> &[f64] {
+        &self.w
+    }
+    fn start(&mut self) {
+        GtdLambda::start(self);
+    }
+    fn learn(&mut self, step: &super::LearnStep<'_>) -> f64 {
+        self.update(step.x_t, step.x_tp1, step.signals)
+    }
+    fn save(&self) -> Vec<u8> {
+        super::save_learner(self)
+    }
+    fn load(&mut self, bytes: &[u8]) -> Result<()> {
+        super::load_learner(self, bytes, self.kind(), |a, b| {
+            a.w.len() == b.w.len() && a.h.len() == b.h.len() && a.e.len() == b.e.len()
+        })
+    }
+    fn boxed_clone(&self) -> Box<dyn super::PredictionLearner> {
+        Box::new(self.clone())
+    }
+}

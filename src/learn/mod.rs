@@ -1,9 +1,15 @@
 //! How a demon answers its question: the learners, their traces and step sizes.
 //!
 //! Each learner family has a plain per-demon implementation here (dense f64
-//! weights and traces, the equations of the papers line by line). They are the
-//! reference the horde's batched fast path is tested against, and they are fine
-//! for a handful of demons. The batched update lives in `horde`.
+//! weights and traces, the equations of the papers line by line), behind one
+//! trait, [`PredictionLearner`]. They are the reference the horde's batched
+//! fast path is tested against, and they are fine for a handful of demons.
+//! The batched update lives in `horde`; a learner it has no batched kernel
+//! for runs per demon inside the same step.
+//!
+//! Adding a learner: its own file here with a struct implementing
+//! [`PredictionLearner`], a variant of [`Learner`], and its arm in
+//! [`Learner::per_demon`], the one registration.
 //!
 //! Notation (White 2015): at step t the demon has features x_t, receives
 //! cumulant c_{t+1} and continuation gamma_{t+1} = gamma(S_{t+1}) with the next
@@ -51,6 +57,115 @@ pub enum Learner {
     /// GTD(lambda) (Maei & Sutton 2010), the off-policy learner of Horde, with
     /// secondary weights learned at [`Answer::secondary_step_size`].
     Gtd,
+}
+
+impl Learner {
+    /// Whether the horde's batched groups run this learner (the others run
+    /// per demon, through [`Learner::per_demon`], in the same parallel step).
+    pub fn batched(self) -> bool {
+        matches!(self, Learner::Td(_) | Learner::TrueOnline | Learner::Gtd)
+    }
+
+    /// The per-demon implementation of this learner for `answer` over
+    /// `features` features, whose feature vectors have up to `max_active`
+    /// active features: the one place a learner is registered.
+    pub fn per_demon(
+        self,
+        answer: &Answer,
+        features: usize,
+        max_active: usize,
+    ) -> Result<Box<dyn PredictionLearner>> {
+        Ok(match self {
+            Learner::Td(trace) => Box::new(TdLambda::new(features, trace)?),
+            Learner::TrueOnline => Box::new(TrueOnlineTd::new(features)?),
+            Learner::Gtd => Box::new(GtdLambda::new(features)?),
+            Learner::Autostep => {
+                let alpha_0 = match answer.step_size {
+                    StepSize::Fixed(a) => a,
+                    StepSize::PerActive(a) => a / max_active.max(1) as f64,
+                };
+                let params = AutostepParams {
+                    alpha_0,
+                    ..AutostepParams::defaults(features)
+                };
+                Box::new(AutostepTd::with_params(features, params)?)
+            }
+        })
+    }
+}
+
+/// One transition as a per-demon learner takes it: both feature vectors and
+/// every signal a learner may use (an on-policy learner reads no `beta` or
+/// `lambda_next`, and TD reads `rho` as per-decision importance sampling).
+#[derive(Clone, Copy, Debug)]
+pub struct LearnStep<'a> {
+    /// Active features x_t.
+    pub x_t: &'a [u32],
+    /// Active features x_{t+1}.
+    pub x_tp1: &'a [u32],
+    /// The signals of the transition.
+    pub signals: OffPolicySignals,
+}
+
+impl LearnStep<'_> {
+    /// The on-policy part of the signals.
+    pub fn on_policy(&self) -> TransitionSignals {
+        let s = self.signals;
+        TransitionSignals {
+            trace_decay: s.trace_decay,
+            alpha: s.alpha,
+            reward: s.reward,
+            gamma: s.gamma,
+        }
+    }
+}
+
+/// A per-demon prediction learner with dense weights of its own: what a
+/// [`PlainDemon`](crate::horde::PlainDemon) runs.
+pub trait PredictionLearner: Send + Sync + std::fmt::Debug {
+    /// The learner's name, for messages ("TD(lambda)").
+    fn kind(&self) -> &'static str;
+    /// The weights: the prediction is w . x.
+    fn weights(&self) -> &[f64];
+    /// The prediction w . x for active features `x`.
+    fn predict(&self, x: &[u32]) -> f64 {
+        dot(self.weights(), x)
+    }
+    /// Forgets what belongs to an episode (traces): called at every episode's start.
+    fn start(&mut self);
+    /// Learns from one transition; returns its TD error.
+    fn learn(&mut self, step: &LearnStep<'_>) -> f64;
+    /// Everything learned, as bytes for a checkpoint.
+    fn save(&self) -> Vec<u8>;
+    /// Takes over what [`save`](Self::save) wrote, refusing a state of another
+    /// shape (feature count, trace, parameters) and leaving itself as it was.
+    fn load(&mut self, bytes: &[u8]) -> Result<()>;
+    /// A copy.
+    fn boxed_clone(&self) -> Box<dyn PredictionLearner>;
+}
+
+/// [`PredictionLearner::save`] for a serde learner.
+pub(crate) fn save_learner<T: Serialize>(learner: &T) -> Vec<u8> {
+    crate::checkpoint::to_bytes(learner).expect("a learner encodes")
+}
+
+/// [`PredictionLearner::load`] for a serde learner: decodes `bytes` and keeps
+/// them only if `same_shape` holds for the decoded state.
+pub(crate) fn load_learner<T: serde::de::DeserializeOwned>(
+    into: &mut T,
+    bytes: &[u8],
+    kind: &str,
+    same_shape: impl FnOnce(&T, &T) -> bool,
+) -> Result<()> {
+    let saved: T = crate::checkpoint::from_bytes(bytes)?;
+    if !same_shape(into, &saved) {
+        return Err(Error::invalid(
+            kind,
+            "the saved state has another feature count, trace or parameters than this demon's",
+        ));
+    }
+    *into = saved;
+    Ok(())
 }
 
 /// The step size alpha of a demon.

@@ -1,6 +1,9 @@
 //! Linear TD(lambda) for one demon, dense and plain.
 
-use super::{Trace, TransitionSignals, check_features, dot};
+use super::{
+    LearnStep, PredictionLearner, Trace, TransitionSignals, check_features, dot, load_learner,
+    save_learner,
+};
 use crate::error::Result;
 
 /// One demon's linear TD(lambda): weights w and eligibility trace e, both dense.
@@ -72,5 +75,31 @@ impl TdLambda {
             *w += step * e;
         }
         delta
+    }
+}
+
+impl PredictionLearner for TdLambda {
+    fn kind(&self) -> &'static str {
+        "TD(lambda)"
+    }
+    fn weights(&self) -> &[f64] {
+        &self.w
+    }
+    fn start(&mut self) {
+        TdLambda::start(self);
+    }
+    fn learn(&mut self, step: &LearnStep<'_>) -> f64 {
+        self.update_off_policy(step.x_t, step.x_tp1, step.on_policy(), step.signals.rho)
+    }
+    fn save(&self) -> Vec<u8> {
+        save_learner(self)
+    }
+    fn load(&mut self, bytes: &[u8]) -> Result<()> {
+        load_learner(self, bytes, self.kind(), |a, b| {
+            a.trace == b.trace && a.w.len() == b.w.len() && a.e.len() == b.e.len()
+        })
+    }
+    fn boxed_clone(&self) -> Box<dyn PredictionLearner> {
+        Box::new(self.clone())
     }
 }

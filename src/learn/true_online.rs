@@ -1,6 +1,9 @@
 //! True online TD(lambda) for one demon (van Seijen, Mahmood, Pilarski, Machado & Sutton 2016), dense and plain.
 
-use super::{TransitionSignals, check_features, dot};
+use super::{
+    LearnStep, PredictionLearner, TransitionSignals, check_features, dot, load_learner,
+    save_learner,
+};
 use crate::error::Result;
 
 /// One demon's true online TD(lambda) with a dutch trace that carries the step size.
@@ -63,5 +66,31 @@ impl TrueOnlineTd {
         }
         self.v_old = v_next;
         delta
+    }
+}
+
+impl PredictionLearner for TrueOnlineTd {
+    fn kind(&self) -> &'static str {
+        "true online TD(lambda)"
+    }
+    fn weights(&self) -> &[f64] {
+        &self.w
+    }
+    fn start(&mut self) {
+        TrueOnlineTd::start(self);
+    }
+    fn learn(&mut self, step: &LearnStep<'_>) -> f64 {
+        self.update(step.x_t, step.x_tp1, step.on_policy())
+    }
+    fn save(&self) -> Vec<u8> {
+        save_learner(self)
+    }
+    fn load(&mut self, bytes: &[u8]) -> Result<()> {
+        load_learner(self, bytes, self.kind(), |a, b| {
+            a.w.len() == b.w.len() && a.e.len() == b.e.len()
+        })
+    }
+    fn boxed_clone(&self) -> Box<dyn PredictionLearner> {
+        Box::new(self.clone())
     }
 }

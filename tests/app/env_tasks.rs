@@ -552,12 +552,8 @@ fn hallway_wall_hit_gives_minus_one_and_stops() {
     let o = env.observe().unwrap();
     assert_eq!(o.sensors[1], 0.0, "stopped");
     assert!((o.reward - -0.2).abs() < 1e-9, "no further hit, only time");
-    // Pushing into the wall it rests against, however often, costs nothing
-    // more: the reward does not grow with the agent's rate of acting.
-    for _ in 0..1000 {
-        env.act(LEFT).unwrap();
-    }
-    assert_eq!(env.observe().unwrap().reward, 0.0);
+    env.act(LEFT).unwrap(); // pushing into the wall: another hit at once
+    assert_eq!(env.observe().unwrap().reward, -1.0);
     // Up to the top wall: overshooting the opening, then hitting the top.
     env.act(UP).unwrap();
     clock.advance_secs(1.0);
@@ -573,7 +569,7 @@ fn hallway_wall_hit_gives_minus_one_and_stops() {
     let o = env.observe().unwrap();
     assert!(o.terminated);
     assert!((o.reward - -1.55).abs() < 1e-9);
-    assert!((env.log().reward - -5.0).abs() < 1e-9);
+    assert!((env.log().reward - -6.0).abs() < 1e-9);
     assert_eq!(env.log().end.unwrap().reason, EndReason::TimeLimit);
 }
 

@@ -784,10 +784,7 @@ fn write_svg(
         draw(&root).map_err(failed)?;
         root.present().map_err(|e| failed(e.into()))?;
     }
-    std::fs::write(path, svg).map_err(|source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    super::unit::write_atomic(path, &svg)
 }
 
 /// A legend swatch.

@@ -3,7 +3,7 @@
 //!
 //! | level | loads (ms) | Exp. 1 trials x episodes | Exp. 2 participants | Hallway trials |
 //! |---|---|---|---|---|
-//! | `quick` (default) | 0, 5, 10, 25, 50 | 2 x 20 | 1 | 1, at 10, 25, 50 ms |
+//! | `quick` (default) | 0, 5, 10, 25, 50 | 2 x 20 | 1 | 1, at 25 and 50 ms |
 //! | `paper` | 0, 5, 10, 25, 50 | 30 x 20 | 4 | 5, at 5 to 50 ms |
 //! | `full` | 0, 50, 100, 250, 500 | 30 x 20 | 4 | 5, at 50 to 500 ms |
 //!
@@ -92,7 +92,7 @@ impl Protocol {
                 ..ImpactParams::default()
             },
             impact_load: 4,
-            hallway_loads: vec![2, 3, 4],
+            hallway_loads: vec![3, 4],
             hallway_trials: 1,
             hallway_episodes: 20,
             hallway: fast_hallway(),

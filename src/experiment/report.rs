@@ -157,17 +157,18 @@ pub fn write(out: &Path, manifest: &Manifest, units: &BTreeMap<UnitId, Unit>) ->
     Ok(summary)
 }
 
-/// Writes `rows` as a CSV file with a header of their field names.
+/// Writes `rows` as a CSV file with a header of their field names, through a
+/// temporary file renamed into place (two shards finishing at once may both
+/// write the outputs).
 fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
-    let fail = |e: csv::Error| Error::invalid(path.display().to_string(), e.to_string());
-    let mut w = csv::Writer::from_path(path).map_err(fail)?;
+    let fail = |e: String| Error::invalid(path.display().to_string(), e);
+    let mut w = csv::Writer::from_writer(Vec::new());
     for row in rows {
-        w.serialize(row).map_err(fail)?;
+        w.serialize(row).map_err(|e| fail(e.to_string()))?;
     }
-    w.flush().map_err(|source| Error::Io {
-        path: path.to_path_buf(),
-        source,
-    })
+    let bytes = w.into_inner().map_err(|e| fail(e.to_string()))?;
+    let text = String::from_utf8(bytes).map_err(|e| fail(e.to_string()))?;
+    write_atomic(path, &text)
 }
 
 fn of<'a>(rows: &[&'a EpisodeRow], target_ms: f64, condition: &str) -> Vec<&'a EpisodeRow> {

@@ -312,7 +312,13 @@ impl Runner<'_> {
         let sensors = self.preset.sensors.len();
         let seed = trial_seed(self.manifest.seed, id.experiment, id.trial);
         let control = ControlParams::default();
-        let sarsa = || SarsaLambda::new(2, 2, control);
+        // Each experiment sets its own controller and schedule.
+        let mut agent = Agent::new(
+            Box::new(HardWired::new(2, 2, EMERGENCY, STOP, MOVE)?),
+            Box::new(flag_features(sensors)),
+            horde,
+            AgentParams::default(),
+        )?;
         let place = |condition| Place {
             experiment: id.experiment,
             target_ms,
@@ -322,14 +328,8 @@ impl Runner<'_> {
             episode: 0,
             scored: true,
         };
-        let (episodes, horde) = match (id.experiment, id.schedule) {
+        let episodes = match (id.experiment, id.schedule) {
             (Experiment::Exp1, Some(schedule)) => {
-                let mut agent = Agent::new(
-                    Box::new(sarsa()?),
-                    Box::new(flag_features(sensors)),
-                    horde,
-                    AgentParams::default(),
-                )?;
                 let eps = stop_trial(
                     &mut agent,
                     schedule,
@@ -339,21 +339,14 @@ impl Runner<'_> {
                     control,
                     |_| progress.tick(),
                 )?;
-                let rows = trial_rows(
+                trial_rows(
                     place(schedule.name()),
                     &eps,
                     p.scored_last,
                     Some(p.reward_reading()),
-                );
-                (rows, agent.into_horde())
+                )
             }
             (Experiment::Exp2, _) => {
-                let mut agent = Agent::new(
-                    Box::new(HardWired::new(2, 2, EMERGENCY, STOP, MOVE)?),
-                    Box::new(flag_features(sensors)),
-                    horde,
-                    AgentParams::default(),
-                )?;
                 let per = impact_participant(
                     &mut agent,
                     &p.schedules,
@@ -365,22 +358,14 @@ impl Runner<'_> {
                     |_, _| progress.tick(),
                 )?;
                 let names = condition_names(&p.schedules);
-                let rows = per
-                    .iter()
+                per.iter()
                     .zip(&names)
                     .flat_map(|(eps, name)| {
                         participant_rows(name, id.trial, demons, target_ms, eps, p.reward_reading())
                     })
-                    .collect();
-                (rows, agent.into_horde())
+                    .collect()
             }
             (Experiment::Hallway, Some(schedule)) => {
-                let mut agent = Agent::new(
-                    Box::new(sarsa()?),
-                    Box::new(flag_features(sensors)),
-                    horde,
-                    AgentParams::default(),
-                )?;
                 agent.set_schedule(schedule);
                 agent.set_controller(Box::new(SarsaLambda::new(
                     2,
@@ -400,14 +385,13 @@ impl Runner<'_> {
                     eps.push(agent.run_episode(&mut env)?);
                     progress.tick();
                 }
-                let rows = trial_rows(place(schedule.name()), &eps, p.scored_last, None);
-                (rows, agent.into_horde())
+                trial_rows(place(schedule.name()), &eps, p.scored_last, None)
             }
             (_, None) => {
                 return Err(Error::invalid("unit", format!("{id} names no schedule")));
             }
         };
-        self.loaded = Some((id.load, horde));
+        self.loaded = Some((id.load, agent.into_horde()));
         Ok(Unit {
             id: id.clone(),
             demons,

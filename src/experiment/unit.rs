@@ -103,46 +103,37 @@ impl fmt::Display for UnitId {
 /// load by load, each trial's schedules in an order shuffled by the trial's
 /// seed; Experiment 2's participants; Hallway World load by load likewise.
 pub fn units(protocol: &Protocol, seed: u64) -> Vec<UnitId> {
-    let mut out = Vec::new();
-    let shuffled = |experiment, trial| {
-        let mut order = protocol.schedules.clone();
-        let mut rng =
-            Xoshiro256PlusPlus::seed_from_u64(trial_seed(seed, experiment, trial) ^ 0x0bde);
-        order.shuffle(&mut rng);
-        order
+    let trials = |experiment, loads: &[usize], trials: usize| {
+        let mut out = Vec::new();
+        for &load in loads {
+            for trial in 0..trials {
+                let mut order = protocol.schedules.clone();
+                let mut rng =
+                    Xoshiro256PlusPlus::seed_from_u64(trial_seed(seed, experiment, trial) ^ 0x0bde);
+                order.shuffle(&mut rng);
+                out.extend(order.into_iter().map(|schedule| UnitId {
+                    experiment,
+                    load,
+                    trial,
+                    schedule: Some(schedule),
+                }));
+            }
+        }
+        out
     };
-    for load in 0..protocol.targets_ms.len() {
-        for trial in 0..protocol.trials {
-            for schedule in shuffled(Experiment::Exp1, trial) {
-                out.push(UnitId {
-                    experiment: Experiment::Exp1,
-                    load,
-                    trial,
-                    schedule: Some(schedule),
-                });
-            }
-        }
-    }
-    for trial in 0..protocol.participants {
-        out.push(UnitId {
-            experiment: Experiment::Exp2,
-            load: protocol.impact_load,
-            trial,
-            schedule: None,
-        });
-    }
-    for &load in &protocol.hallway_loads {
-        for trial in 0..protocol.hallway_trials {
-            for schedule in shuffled(Experiment::Hallway, trial) {
-                out.push(UnitId {
-                    experiment: Experiment::Hallway,
-                    load,
-                    trial,
-                    schedule: Some(schedule),
-                });
-            }
-        }
-    }
+    let every: Vec<usize> = (0..protocol.targets_ms.len()).collect();
+    let mut out = trials(Experiment::Exp1, &every, protocol.trials);
+    out.extend((0..protocol.participants).map(|trial| UnitId {
+        experiment: Experiment::Exp2,
+        load: protocol.impact_load,
+        trial,
+        schedule: None,
+    }));
+    out.extend(trials(
+        Experiment::Hallway,
+        &protocol.hallway_loads,
+        protocol.hallway_trials,
+    ));
     out
 }
 
@@ -228,8 +219,11 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> Error + '_ {
 /// that a reader never sees half a file and a failed write leaves the old one.
 pub(crate) fn write_atomic(path: &Path, text: &str) -> Result<()> {
     let tmp = path.with_extension(format!("tmp{}", std::process::id()));
-    std::fs::write(&tmp, text).map_err(io(&tmp))?;
-    std::fs::rename(&tmp, path).map_err(io(path))
+    std::fs::write(&tmp, text).map_err(io(path))?;
+    std::fs::rename(&tmp, path).map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(path)(e)
+    })
 }
 
 fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T> {

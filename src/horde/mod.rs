@@ -75,8 +75,7 @@ impl DemonSpec {
         let what = format!("demon {index} ('{}')", self.name);
         self.question.validate(&what, sensors)?;
         self.answer.validate(&what)?;
-        let on_policy_only = matches!(self.answer.learner, Learner::TrueOnline | Learner::Autostep);
-        if on_policy_only && !self.question.policy.is_on_policy() {
+        if !self.answer.learner.off_policy() && !self.question.policy.is_on_policy() {
             return Err(Error::invalid(
                 format!("{what}: learner"),
                 format!(

@@ -66,6 +66,12 @@ impl Learner {
         matches!(self, Learner::Td(_) | Learner::TrueOnline | Learner::Gtd)
     }
 
+    /// Whether the learner learns off-policy (TD(lambda) by importance
+    /// sampling, GTD(lambda)); the others take on-policy questions only.
+    pub fn off_policy(self) -> bool {
+        matches!(self, Learner::Td(_) | Learner::Gtd)
+    }
+
     /// The per-demon implementation of this learner for `answer` over
     /// `features` features, whose feature vectors have up to `max_active`
     /// active features: the one place a learner is registered.

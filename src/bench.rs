@@ -443,29 +443,83 @@ pub struct SweepRow {
     pub demons: usize,
     /// Steps per second on all threads.
     pub steps_per_s: f64,
+    /// Steps per second on one thread.
+    pub steps_per_s_one_thread: f64,
     /// Demon updates per second on all threads.
     pub demon_updates_per_s: f64,
     /// Median step / (floor bytes / bandwidth) on all threads.
     pub bound_ratio: f64,
+    /// The same on one thread (against one thread's bandwidth).
+    pub bound_ratio_one_thread: f64,
     /// Peak resident memory while the horde was built and run, divided by its weights' bytes.
     pub peak_memory_ratio: f64,
     /// Steps per second on all threads divided by those on one.
     pub speedup_over_one_thread: f64,
+    /// Where a step goes on one thread, mean microseconds.
+    pub phases: crate::horde::PhaseMeans,
 }
 
-/// The bench over 1,000 to 400,000 demons (capped by memory), on all threads and on one.
-pub fn sweep(opts: &BenchOptions) -> Result<Vec<SweepRow>> {
+/// A sweep point left out because its weights do not fit in memory.
+#[derive(Clone, Debug, Serialize)]
+pub struct SkippedPoint {
+    /// Demons.
+    pub demons: usize,
+    /// Bytes its weights (and a bandwidth buffer as large) would need.
+    pub needs_bytes: u64,
+    /// Bytes of memory available.
+    pub available_bytes: u64,
+}
+
+/// The performance goals, as ratios taken in the sweep's one run.
+#[derive(Clone, Debug, Serialize)]
+pub struct SweepGoals {
+    /// The largest bound ratio from 10,000 to 400,000 demons on all threads (goal: at most 1.25).
+    pub bound_ratio_max: f64,
+    /// The same on one thread (goal: at most 1.25).
+    pub bound_ratio_max_one_thread: f64,
+    /// The largest over the smallest updates per second from 10,000 to 400,000 demons (goal: at most 1.25).
+    pub updates_spread: f64,
+    /// The smallest all-threads over one-thread speedup from 10,000 demons up (goal: at least 1.8 on 2 threads).
+    pub speedup_min: f64,
+    /// Steps per second at 1,000 demons, all threads.
+    pub steps_per_s_1000: f64,
+}
+
+/// `horde bench --sweep`: the rows, the points that did not fit, the fixed
+/// per-step cost and the goals.
+#[derive(Clone, Debug, Serialize)]
+pub struct Sweep {
+    /// One row per demon count that fits.
+    pub rows: Vec<SweepRow>,
+    /// The counts that did not.
+    pub skipped: Vec<SkippedPoint>,
+    /// Median step of a one-demon horde of the same workload on one thread:
+    /// what a step costs whatever the demons, microseconds.
+    pub fixed_step_us: f64,
+    /// The goals' ratios.
+    pub goals: SweepGoals,
+}
+
+/// The demon counts of the sweep.
+pub const SWEEP_DEMONS: [usize; 5] = [1_000, 10_000, 100_000, 400_000, 1_000_000];
+
+/// The bench over 1,000 to 1,000,000 demons (those whose weights fit), on all threads and on one.
+pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
     let per_demon = (crate::features::FeatureMap::len(&workload::tile_coder()) * 4) as u64;
     let avail = crate::system::available_memory().unwrap_or(u64::MAX);
-    // The weights plus a bandwidth buffer of the same size must fit in 80% of memory.
-    let most = (avail / 10 * 8 / (2 * per_demon)) as usize;
-    let mut counts = vec![1_000, 10_000, 100_000, 400_000];
-    counts.retain(|&d| d <= most);
-    if counts.last() != Some(&400_000) {
-        counts.push(most.min(400_000));
-    }
     let mut rows = Vec::new();
-    for demons in counts {
+    let mut skipped = Vec::new();
+    for demons in SWEEP_DEMONS {
+        // The weights plus a bandwidth buffer of the same size.
+        let needs_bytes = 2 * per_demon * demons as u64;
+        if crate::system::weights_fit(Some(needs_bytes)).is_err() {
+            skipped.push(SkippedPoint {
+                demons,
+                needs_bytes,
+                available_bytes: avail,
+            });
+            continue;
+        }
         let steps = (2_000_000_000 / (demons * 457)).clamp(20, opts.steps);
         let run = |threads| {
             run(&BenchOptions {
@@ -482,31 +536,85 @@ pub fn sweep(opts: &BenchOptions) -> Result<Vec<SweepRow>> {
         rows.push(SweepRow {
             demons,
             steps_per_s: all.steps_per_s,
+            steps_per_s_one_thread: one.steps_per_s,
             demon_updates_per_s: all.demon_updates_per_s,
             bound_ratio: all.bound_ratio,
+            bound_ratio_one_thread: one.bound_ratio,
             peak_memory_ratio: all.peak_resident_bytes as f64 / all.weight_bytes as f64,
             speedup_over_one_thread: all.steps_per_s / one.steps_per_s,
+            phases: one.phases,
         });
     }
-    Ok(rows)
+    let fixed = run(&BenchOptions {
+        demons: 1,
+        steps: opts.steps.max(200),
+        warmup: opts.warmup,
+        threads: 1,
+        baseline_steps: 0,
+        ..opts.clone()
+    })?;
+    let mid = || {
+        rows.iter()
+            .filter(|r| (10_000..=400_000).contains(&r.demons))
+    };
+    let fold = |f: fn(&SweepRow) -> f64, init: f64, pick: fn(f64, f64) -> f64| {
+        mid().map(f).fold(init, pick)
+    };
+    let updates_hi = fold(|r| r.demon_updates_per_s, 0.0, f64::max);
+    let updates_lo = fold(|r| r.demon_updates_per_s, f64::INFINITY, f64::min);
+    let goals = SweepGoals {
+        bound_ratio_max: fold(|r| r.bound_ratio, 0.0, f64::max),
+        bound_ratio_max_one_thread: fold(|r| r.bound_ratio_one_thread, 0.0, f64::max),
+        updates_spread: updates_hi / updates_lo,
+        speedup_min: rows
+            .iter()
+            .filter(|r| r.demons >= 10_000)
+            .map(|r| r.speedup_over_one_thread)
+            .fold(f64::INFINITY, f64::min),
+        steps_per_s_1000: rows
+            .iter()
+            .find(|r| r.demons == 1_000)
+            .map_or(f64::NAN, |r| r.steps_per_s),
+    };
+    Ok(Sweep {
+        rows,
+        skipped,
+        fixed_step_us: fixed.median_step_us,
+        goals,
+    })
 }
 
 /// The sweep as a readable table.
-pub fn sweep_table(rows: &[SweepRow]) -> String {
+pub fn sweep_table(sweep: &Sweep) -> String {
     let mut s = format!(
-        "{:>9} {:>12} {:>16} {:>12} {:>14} {:>14}\n",
-        "demons", "steps/s", "updates/s", "bound ratio", "peak mem/w", "threads speedup"
+        "{:>9} {:>11} {:>11} {:>12} {:>8} {:>8} {:>10} {:>9}\n",
+        "demons", "steps/s", "1 thread", "updates/s", "bound", "bound 1", "peak/w", "speedup"
     );
-    for r in rows {
+    for r in &sweep.rows {
         s.push_str(&format!(
-            "{:>9} {:>12.1} {:>16.3e} {:>12.2} {:>14.2} {:>14.2}\n",
+            "{:>9} {:>11.1} {:>11.1} {:>12.3e} {:>8.2} {:>8.2} {:>10.2} {:>9.2}\n",
             r.demons,
             r.steps_per_s,
+            r.steps_per_s_one_thread,
             r.demon_updates_per_s,
             r.bound_ratio,
+            r.bound_ratio_one_thread,
             r.peak_memory_ratio,
             r.speedup_over_one_thread
         ));
     }
+    for k in &sweep.skipped {
+        s.push_str(&format!(
+            "{:>9} skipped: needs {:.1} GB, {:.1} GB available\n",
+            k.demons,
+            k.needs_bytes as f64 / 1e9,
+            k.available_bytes as f64 / 1e9
+        ));
+    }
+    let g = &sweep.goals;
+    s.push_str(&format!(
+        "fixed step cost {:.1} us; 10k-400k: bound ratio at most {:.2} (1 thread {:.2}), updates/s within {:.2}x, speedup at least {:.2}\n",
+        sweep.fixed_step_us, g.bound_ratio_max, g.bound_ratio_max_one_thread, g.updates_spread, g.speedup_min
+    ));
     s
 }

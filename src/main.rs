@@ -153,13 +153,14 @@ fn run(command: Command) -> horde::Result<()> {
                 method,
             };
             if a.sweep {
-                let rows = bench::sweep(&opts)?;
+                let sweep = bench::sweep(&opts)?;
                 if a.json {
-                    for r in &rows {
-                        println!("{}", serde_json::to_string(r).expect("a row serialises"));
-                    }
+                    println!(
+                        "{}",
+                        serde_json::to_string(&sweep).expect("a sweep serialises")
+                    );
                 } else {
-                    print!("{}", bench::sweep_table(&rows));
+                    print!("{}", bench::sweep_table(&sweep));
                 }
                 return Ok(());
             }

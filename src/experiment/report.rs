@@ -57,8 +57,13 @@ pub struct LoadResult {
     pub target_ms: f64,
     /// Demons.
     pub demons: usize,
-    /// The largest relative difference between two schedules' median steps.
+    /// The largest relative difference between two sequential schedules'
+    /// median steps (standard, reactive, interruptible: the same step in
+    /// another order).
     pub step_spread: f64,
+    /// Concurrent's median step over the sequential schedules' median (its
+    /// horde runs beside the acting thread, sharing the memory system).
+    pub concurrent_step_ratio: f64,
     /// One summary per schedule.
     pub schedules: Vec<ScheduleSummary>,
 }
@@ -195,21 +200,32 @@ fn summary(
                 .iter()
                 .map(|s| summarise(s.name(), l.demons, &of(exp1, l.target_ms, s.name())))
                 .collect();
+            let concurrent = Schedule::Concurrent.name();
             let steps: Vec<f64> = schedules
                 .iter()
+                .filter(|s| s.schedule != concurrent)
                 .map(|s| s.step_ms)
                 .filter(|s| s.is_finite())
                 .collect();
+            let concurrent_step_ratio = schedules
+                .iter()
+                .find(|s| s.schedule == concurrent)
+                .map_or(f64::NAN, |c| c.step_ms / median(steps.iter().copied()));
             let (lo, hi) = steps.iter().fold((f64::INFINITY, 0.0f64), |(lo, hi), &s| {
                 (lo.min(s), hi.max(s))
             });
             LoadResult {
                 target_ms: l.target_ms,
                 demons: l.demons,
-                step_spread: if lo > 0.0 && lo.is_finite() {
+                step_spread: if l.demons > 0 && lo > 0.0 && lo.is_finite() {
                     hi / lo - 1.0
                 } else {
                     0.0
+                },
+                concurrent_step_ratio: if l.demons > 0 {
+                    concurrent_step_ratio
+                } else {
+                    f64::NAN
                 },
                 schedules,
             }
@@ -520,10 +536,17 @@ fn report(s: &Summary) -> String {
     }
     let _ = writeln!(
         r,
-        "\nThe schedules' median steps at each load differ by at most:\n"
+        "\nThe sequential orders run the same step in another order; their median steps at each load differ by at most the first figure. \
+         Concurrent's horde runs on a thread of its own beside the acting thread, sharing the memory system, so its step is longer by the second:\n"
     );
     for l in s.experiment1.iter().filter(|l| l.demons > 0) {
-        let _ = writeln!(r, "- {} demons: {:.1}%", l.demons, 100.0 * l.step_spread);
+        let _ = writeln!(
+            r,
+            "- {} demons: {:.1}% between the sequential orders; concurrent's step {:+.0}%",
+            l.demons,
+            100.0 * l.step_spread,
+            100.0 * (l.concurrent_step_ratio - 1.0)
+        );
     }
     let _ = writeln!(
         r,

@@ -127,8 +127,9 @@ impl Group {
             Learner::Td(Trace::Accumulating) => TraceRule::Accumulating,
             Learner::Td(Trace::Replacing) => TraceRule::Replacing,
             Learner::TrueOnline => TraceRule::Dutch,
-            // Autostep demons never reach a group (the builder runs them unbatched).
-            Learner::Gtd | Learner::Autostep => TraceRule::Accumulating,
+            // GTD accumulates; a learner the groups have no kernel for never
+            // reaches one (the builder runs it per demon).
+            _ => TraceRule::Accumulating,
         }
     }
 

@@ -318,3 +318,77 @@ fn checkpoints_of_another_shape_or_other_demon_kinds_are_refused_and_leave_the_h
     );
     assert_eq!(swapped.steps(), 0);
 }
+
+#[test]
+fn a_plain_demon_of_every_learner_takes_back_its_own_state_and_refuses_any_other() {
+    use horde::horde::{Demon, Experience, PlainDemon};
+    use horde::learn::{Answer, Learner, StepSize, Trace};
+    use horde::question::{Cumulant, Question};
+
+    let learners = [
+        Learner::Td(Trace::Accumulating),
+        Learner::Td(Trace::Replacing),
+        Learner::TrueOnline,
+        Learner::Gtd,
+        Learner::Autostep,
+    ];
+    let demon = |learner: Learner, features: usize| {
+        let answer =
+            Answer::gtd(0.8, StepSize::Fixed(0.05), StepSize::Fixed(0.01)).with_learner(learner);
+        let spec = DemonSpec::new("d", Question::new(Cumulant::Sensor(0), 0.9), answer);
+        PlainDemon::new(spec, features).unwrap()
+    };
+    let (xs, obs): (Vec<Vec<u32>>, Vec<Vec<f64>>) = (0..40)
+        .map(|t| (vec![t % 7, 7 + t % 3], vec![(t as f64 * 0.3).sin()]))
+        .unzip();
+    let run = |d: &mut PlainDemon, from: usize, to: usize| {
+        for t in from..to {
+            d.update(&Experience {
+                x_t: &xs[t - 1],
+                x_tp1: &xs[t],
+                observation_t: &obs[t - 1],
+                observation: &obs[t],
+                terminal: false,
+                taken: None,
+            });
+        }
+    };
+    let trained: Vec<PlainDemon> = learners
+        .iter()
+        .map(|&l| {
+            let mut d = demon(l, 10);
+            d.start(&xs[0], &obs[0]);
+            run(&mut d, 1, 20);
+            d
+        })
+        .collect();
+    for (i, source) in trained.iter().enumerate() {
+        let state = source.save_state().expect("a plain demon saves");
+        // Its own learner and shape: the same demon, learning on identically.
+        let mut back = demon(learners[i], 10);
+        back.load_state(&state).unwrap();
+        let mut original = source.clone();
+        run(&mut original, 20, 40);
+        run(&mut back, 20, 40);
+        assert_eq!(original.weights(), back.weights(), "{:?}", learners[i]);
+        assert_eq!(original.prediction().to_bits(), back.prediction().to_bits());
+        // Another learner, another feature count, damaged bytes: refused, unchanged.
+        for (j, other) in learners.iter().enumerate().filter(|&(j, _)| j != i) {
+            let mut d = trained[j].clone();
+            let e = d.load_state(&state).unwrap_err().to_string();
+            assert!(e.contains("'d'"), "{e}");
+            assert_eq!(
+                d.weights(),
+                trained[j].weights(),
+                "{other:?} changed by a refused load"
+            );
+        }
+        let mut wider = demon(learners[i], 11);
+        let e = wider.load_state(&state).unwrap_err().to_string();
+        assert!(e.contains("another feature count"), "{e}");
+        assert!(wider.weights().iter().all(|&w| w == 0.0));
+        let mut d = trained[i].clone();
+        assert!(d.load_state(&state[..state.len() / 2]).is_err());
+        assert_eq!(d.weights(), trained[i].weights());
+    }
+}

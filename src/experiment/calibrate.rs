@@ -198,3 +198,39 @@ pub fn calibrate_by(
         loads,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pick_brackets_a_convex_cost_and_lands_within_its_tolerance() {
+        // A step whose cost per demon doubles past 100,000 demons (the caches).
+        let cost = |d: usize| {
+            let d = d as f64;
+            0.05 + 6e-5 * d.min(1e5) + 1.2e-4 * (d - 1e5).max(0.0)
+        };
+        for target in [2.0, 5.0, 10.0, 25.0, 50.0] {
+            let mut calls = 0;
+            let d = pick(target, target / 6e-5, |d| {
+                calls += 1;
+                Ok(cost(d))
+            })
+            .unwrap();
+            let miss = (cost(d) / target - 1.0).abs();
+            assert!(
+                miss <= CLOSE_ENOUGH,
+                "target {target}: {d} demons, off by {miss}"
+            );
+            assert!(calls <= ROUNDS);
+        }
+    }
+
+    #[test]
+    fn pick_keeps_the_nearest_count_when_no_count_is_close_enough() {
+        // A cost that jumps from 4 to 8 ms at 50,000 demons: 5 ms cannot be hit.
+        let cost = |d: usize| if d < 50_000 { 4.0 } else { 8.0 };
+        let d = pick(5.0, 40_000.0, |d| Ok(cost(d))).unwrap();
+        assert_eq!(cost(d), 4.0, "4 ms is nearer 5 than 8 ms is");
+    }
+}

@@ -19,7 +19,7 @@ mod unit;
 pub use calibrate::{Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps};
 pub use impact::{ImpactOptions, ImpactRun, run_impact};
 pub use protocol::Protocol;
-pub use record::{EpisodeRow, ScheduleSummary, summarise};
+pub use record::{EpisodeRow, Place, ScheduleSummary, summarise};
 pub use report::{
     CalibrationPoint, HallwayResult, LoadResult, PaperDirection, ProtocolSummary, Summary,
 };

@@ -201,3 +201,100 @@ fn tempfile_dir(name: &str) -> std::path::PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     dir
 }
+
+/// One episode of the stop task on a manual clock: observe every `cycle_us`,
+/// move until `stop_after` observations have shown the emergency, then stop.
+fn scripted_episode(
+    reading: horde::env::RewardReading,
+    seed: u64,
+    cycle_us: u64,
+    stop_after: usize,
+) -> horde::agent::EpisodeRecord {
+    use horde::clock::ManualClock;
+    use horde::env::{AsyncEnv, EmergencyStop, EmergencyStopParams, MOVE, STOP};
+    let clock = ManualClock::new();
+    let params = EmergencyStopParams {
+        seed,
+        reward_from: reading,
+        ..Default::default()
+    };
+    let mut env = EmergencyStop::new(params, clock.clone()).unwrap();
+    env.reset().unwrap();
+    let mut seen = 0;
+    loop {
+        clock.advance(std::time::Duration::from_micros(cycle_us));
+        let o = env.observe().unwrap();
+        if o.terminated {
+            break;
+        }
+        if o.sensors[0] == 1.0 {
+            seen += 1;
+        }
+        env.act(if seen > stop_after { STOP } else { MOVE })
+            .unwrap();
+    }
+    let log = env.log().clone();
+    horde::agent::EpisodeRecord {
+        schedule: Schedule::Standard,
+        reward: log.reward,
+        reaction: log.reaction(),
+        failed_stop: log.failed_stop(),
+        log,
+        cycles: vec![],
+        cycle_count: 0,
+        horde_steps: 0,
+        lag: Default::default(),
+    }
+}
+
+#[test]
+fn a_row_reads_its_reward_both_ways_as_the_task_charges_them_and_censors_failed_stops() {
+    use horde::env::RewardReading::{Observation, Onset};
+    use horde::experiment::{EpisodeRow, Place};
+    let place = Place {
+        experiment: Experiment::Exp1,
+        target_ms: Some(5.0),
+        demons: 1,
+        trial: 0,
+        condition: "standard",
+        episode: 0,
+        scored: true,
+    };
+    for seed in 0..20 {
+        // The same actions at the same instants, the task charging either way;
+        // a late enough stop (seed % 4 == 3) is a failed stop.
+        let (cycle, after) = (
+            7_000 + 1_000 * (seed % 5),
+            [0, 1, 3, 200][seed as usize % 4],
+        );
+        let by_onset = scripted_episode(Onset, seed, cycle, after);
+        let by_observation = scripted_episode(Observation, seed, cycle, after);
+        for (record, reading) in [(&by_onset, Onset), (&by_observation, Observation)] {
+            let row = EpisodeRow::new(&place, record, Some(reading));
+            assert!(
+                (row.reward_onset - by_onset.reward).abs() < 1e-6,
+                "seed {seed}"
+            );
+            assert!(
+                (row.reward_observation - by_observation.reward).abs() < 1e-6,
+                "seed {seed}: {} against {}",
+                row.reward_observation,
+                by_observation.reward
+            );
+            assert_eq!(row.failed_stop, after == 200);
+            assert_eq!(row.censored, after == 200, "a failed stop is censored");
+            let reaction = row
+                .reaction_ms
+                .expect("every episode has a reaction or its bound");
+            if row.censored {
+                let bound = row.end_ms.unwrap() - row.onset_ms.unwrap();
+                assert!(
+                    (reaction - bound).abs() < 1e-9,
+                    "censored at the onset-to-end time"
+                );
+            } else {
+                assert!((reaction - record.reaction.unwrap().total_us() / 1e3).abs() < 1e-9);
+            }
+        }
+    }
+}

@@ -7,7 +7,8 @@
 //! A simulated [`Participant`] presses a button at an instant drawn at the
 //! reset; the press is the onset (Normal to Emergency). The actions and
 //! rewards are EmergencyStop's ([`STOP`], [`MOVE`](super::MOVE); -1 for a stop arriving in
-//! Normal; minus the microseconds from the press until the stop arrives). A
+//! Normal; minus the microseconds from the press, or from its first
+//! observation by [`ImpactParams::reward_from`], until the stop arrives). A
 //! stop arriving in Emergency halts the arm and ends the episode: before
 //! contact it is [`EndReason::Stopped`], at or after contact a failed stop (a
 //! broken egg); reaching the end stop is a failed stop too. The log's

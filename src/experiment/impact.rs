@@ -14,12 +14,12 @@ use rand_xoshiro::Xoshiro256PlusPlus;
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlLearner, ControlParams, HardWired, SarsaLambda};
-use crate::env::{EMERGENCY, ImpactParams, ImpactPrevention, MOVE, RewardReading, STOP};
+use crate::env::{EMERGENCY, ImpactParams, ImpactPrevention, MOVE, STOP};
 use crate::error::Result;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
 
-use super::record::{EpisodeRow, Place, ScheduleSummary, summarise};
+use super::record::{self, EpisodeRow, Place, ScheduleSummary, summarise};
 use super::stop::flag_features;
 use super::unit::{Experiment, trial_seed};
 use super::{Padded, build_load};
@@ -208,13 +208,20 @@ pub fn run_impact(
             &mut progress,
         )?;
         for (k, eps) in per.into_iter().enumerate() {
-            rows[k].extend(participant_rows(
-                &names[k],
-                p,
-                opts.demons,
-                None,
+            let place = Place {
+                experiment: Experiment::Exp2,
+                target_ms: None,
+                demons: opts.demons,
+                trial: p,
+                condition: &names[k],
+                episode: 0,
+                scored: true,
+            };
+            rows[k].extend(record::rows(
+                place,
                 &eps,
-                opts.task.reward_from,
+                eps.len(),
+                Some(opts.task.reward_from),
             ));
             episodes[k].extend(eps);
         }
@@ -228,33 +235,6 @@ pub fn run_impact(
         summaries,
         episodes: names.into_iter().zip(episodes).collect(),
     })
-}
-
-/// The rows of one condition's test episodes of participant `trial`, every one scored.
-pub(crate) fn participant_rows(
-    condition: &str,
-    trial: usize,
-    demons: usize,
-    target_ms: Option<f64>,
-    episodes: &[EpisodeRecord],
-    reading: RewardReading,
-) -> Vec<EpisodeRow> {
-    episodes
-        .iter()
-        .enumerate()
-        .map(|(k, e)| {
-            let place = Place {
-                experiment: Experiment::Exp2,
-                target_ms,
-                demons,
-                trial,
-                condition,
-                episode: k,
-                scored: true,
-            };
-            EpisodeRow::new(&place, e, Some(reading))
-        })
-        .collect()
 }
 
 /// What Experiment 2 produced.

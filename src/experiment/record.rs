@@ -167,6 +167,28 @@ impl EpisodeRow {
     }
 }
 
+/// The rows of a trial's (or a condition's) episodes at `place`, its last `scored_last` scored.
+pub(crate) fn rows(
+    place: Place<'_>,
+    episodes: &[EpisodeRecord],
+    scored_last: usize,
+    reading: Option<RewardReading>,
+) -> Vec<EpisodeRow> {
+    let first_scored = episodes.len().saturating_sub(scored_last);
+    episodes
+        .iter()
+        .enumerate()
+        .map(|(k, e)| {
+            let place = Place {
+                episode: k,
+                scored: k >= first_scored,
+                ..place.clone()
+            };
+            EpisodeRow::new(&place, e, reading)
+        })
+        .collect()
+}
+
 /// One schedule's (or condition's) figures, over its scored episodes.
 #[derive(Clone, Debug, Serialize)]
 pub struct ScheduleSummary {

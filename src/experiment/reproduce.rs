@@ -19,11 +19,11 @@ use std::ops::ControlFlow;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use super::impact::{condition_names, impact_participant, participant_rows};
+use super::impact::{condition_names, impact_participant};
 use super::protocol::Protocol;
-use super::record::Place;
+use super::record::{Place, rows};
 use super::report::{self, Summary};
-use super::stop::{flag_features, stop_trial, trial_rows};
+use super::stop::{flag_features, stop_trial};
 use super::unit::{Experiment, Manifest, RunDir, Shard, Unit, UnitId, trial_seed, units};
 use super::{Padded, arm_preset, build_load, calibrate_by, time_steps};
 use crate::agent::{Agent, AgentParams};
@@ -339,7 +339,7 @@ impl Runner<'_> {
                     control,
                     |_| progress.tick(),
                 )?;
-                trial_rows(
+                rows(
                     place(schedule.name()),
                     &eps,
                     p.scored_last,
@@ -361,7 +361,7 @@ impl Runner<'_> {
                 per.iter()
                     .zip(&names)
                     .flat_map(|(eps, name)| {
-                        participant_rows(name, id.trial, demons, target_ms, eps, p.reward_reading())
+                        rows(place(name), eps, eps.len(), Some(p.reward_reading()))
                     })
                     .collect()
             }
@@ -385,7 +385,7 @@ impl Runner<'_> {
                     eps.push(agent.run_episode(&mut env)?);
                     progress.tick();
                 }
-                trial_rows(place(schedule.name()), &eps, p.scored_last, None)
+                rows(place(schedule.name()), &eps, p.scored_last, None)
             }
             (_, None) => {
                 return Err(Error::invalid("unit", format!("{id} names no schedule")));

@@ -3,14 +3,14 @@
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlParams, SarsaLambda};
-use crate::env::{ARM_SENSORS, EmergencyStop, EmergencyStopParams, RewardReading};
+use crate::env::{ARM_SENSORS, EmergencyStop, EmergencyStopParams};
 use crate::error::Result;
 use crate::features::OneHot;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
 
 use super::build_load;
-use super::record::{EpisodeRow, Place, ScheduleSummary, summarise};
+use super::record::{self, EpisodeRow, Place, ScheduleSummary, summarise};
 use super::unit::{Experiment, trial_seed};
 
 /// What `horde stop` runs.
@@ -101,28 +101,6 @@ pub(crate) fn stop_trial(
     Ok(out)
 }
 
-/// The rows of a trial's episodes, its last `scored_last` scored.
-pub(crate) fn trial_rows(
-    place: Place<'_>,
-    episodes: &[EpisodeRecord],
-    scored_last: usize,
-    reading: Option<RewardReading>,
-) -> Vec<EpisodeRow> {
-    let first_scored = episodes.len().saturating_sub(scored_last);
-    episodes
-        .iter()
-        .enumerate()
-        .map(|(k, e)| {
-            let place = Place {
-                episode: k,
-                scored: k >= first_scored,
-                ..place.clone()
-            };
-            EpisodeRow::new(&place, e, reading)
-        })
-        .collect()
-}
-
 /// Runs Experiment 1; `progress` hears of every finished episode.
 pub fn run_stop(
     opts: &StopOptions,
@@ -162,7 +140,7 @@ pub fn run_stop(
                 episode: 0,
                 scored: true,
             };
-            rows.extend(trial_rows(
+            rows.extend(record::rows(
                 place,
                 &episodes,
                 opts.scored_last,

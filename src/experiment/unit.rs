@@ -244,22 +244,12 @@ impl RunDir {
         RunDir { root: root.into() }
     }
 
-    /// Its path.
-    pub fn root(&self) -> &Path {
-        &self.root
-    }
-
     fn manifest_path(&self) -> PathBuf {
         self.root.join("run.json")
     }
 
     fn units_dir(&self) -> PathBuf {
         self.root.join("units")
-    }
-
-    /// Whether a manifest is there.
-    pub fn exists(&self) -> bool {
-        self.manifest_path().is_file()
     }
 
     /// Starts a run afresh: the manifest written, any earlier units removed.

@@ -12,7 +12,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::horde::{Horde, PhaseMeans, ReferenceHorde, StepPhases, TraceMethod};
+use crate::horde::{Horde, PhaseMeans, ReferenceHorde, StepPhases, TraceMethod, WeightStore};
 
 /// Steps of the pass timed part by part.
 const PHASE_STEPS: usize = 500;
@@ -36,6 +36,8 @@ pub struct BenchOptions {
     pub baseline_steps: usize,
     /// How every group holds its trace.
     pub method: TraceMethod,
+    /// The values the weights are held as (16-bit stores are emulated, for their error).
+    pub store: WeightStore,
 }
 
 impl Default for BenchOptions {
@@ -48,6 +50,7 @@ impl Default for BenchOptions {
             seed: 1,
             baseline_steps: 10,
             method: TraceMethod::default(),
+            store: WeightStore::F32,
         }
     }
 }
@@ -113,20 +116,24 @@ pub struct BenchReport {
     /// Peak resident memory of the process while the horde was built and run
     /// (before the bandwidth buffer; Linux, 0 elsewhere).
     pub peak_resident_bytes: u64,
-    /// For a truncating method, its predictions against the exact method's
-    /// on the same stream (an exact twin run beside it, untimed).
-    pub truncation_error: Option<TruncationError>,
+    /// The values the weights were held as.
+    pub store: WeightStore,
+    /// For a truncating method or a 16-bit store, its predictions against the
+    /// exact f32 horde's on the same stream (an exact twin run beside it, untimed).
+    pub error_vs_exact: Option<ErrorVsExact>,
 }
 
-/// How far a truncating trace method's predictions are from the exact ones.
+/// How far an approximate horde's predictions are from the exact ones.
 #[derive(Clone, Debug, Serialize)]
-pub struct TruncationError {
+pub struct ErrorVsExact {
     /// Largest |v - v_exact| over every demon and timed step.
     pub max_abs: f64,
     /// Root mean square of v - v_exact over every demon and timed step.
     pub rms: f64,
     /// Root mean square of v_exact itself, for scale.
     pub exact_rms: f64,
+    /// rms / exact_rms.
+    pub relative_rms: f64,
 }
 
 /// Builds the `nexting` horde with `demons` demons.
@@ -155,8 +162,10 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     }
     reset_peak_resident();
     let mut horde = nexting_horde(opts.demons, opts.seed, opts.threads, opts.method)?;
+    horde.emulate_store(opts.store);
     let truncates = matches!(opts.method, TraceMethod::Direct { threshold } if threshold > 0.0);
-    let mut exact = if truncates {
+    let approximate = truncates || opts.store != WeightStore::F32;
+    let mut exact = if approximate {
         Some(nexting_horde(
             opts.demons,
             opts.seed,
@@ -238,10 +247,14 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     drop(horde);
     drop(exact);
     let samples = (opts.steps * opts.demons) as f64;
-    let truncation_error = truncates.then(|| TruncationError {
-        max_abs,
-        rms: (sq / samples).sqrt(),
-        exact_rms: (exact_sq / samples).sqrt(),
+    let error_vs_exact = approximate.then(|| {
+        let (rms, exact_rms) = ((sq / samples).sqrt(), (exact_sq / samples).sqrt());
+        ErrorVsExact {
+            max_abs,
+            rms,
+            exact_rms,
+            relative_rms: rms / exact_rms.max(f64::MIN_POSITIVE),
+        }
     });
 
     let buffer = weight_bytes.max(64 << 20);
@@ -278,7 +291,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         },
         weight_bytes,
         peak_resident_bytes: peak,
-        truncation_error,
+        store: opts.store,
+        error_vs_exact,
         phases,
         dispatch_us,
     })
@@ -410,13 +424,16 @@ impl BenchReport {
             "thread dispatch",
             format!("{:.1} us", self.dispatch_us),
         );
-        if let Some(e) = &self.truncation_error {
+        if let Some(e) = &self.error_vs_exact {
             row(
                 &mut s,
-                "truncation error",
+                "error against the exact f32 horde",
                 format!(
-                    "max {:.2e}, rms {:.2e} (exact predictions' rms {:.3})",
-                    e.max_abs, e.rms, e.exact_rms
+                    "max {:.2e}, rms {:.2e} (exact predictions' rms {:.3}: {:.3}%)",
+                    e.max_abs,
+                    e.rms,
+                    e.exact_rms,
+                    100.0 * e.relative_rms
                 ),
             );
         }

@@ -382,6 +382,10 @@ pub struct BenchArgs {
     /// Drop trace entries of magnitude at most this (direct method only; truncates).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub threshold: f64,
+    /// The values the weights are held as: `f32` (exact, default), or `bf16` or
+    /// `f16` emulated with stochastic rounding, reported against an f32 twin.
+    #[arg(long, default_value = "f32")]
+    pub store: String,
     /// One JSON line instead of a table.
     #[arg(long)]
     pub json: bool,
@@ -524,6 +528,12 @@ pub fn validate(command: &Command) -> Result<()> {
                 return Err(argument(
                     "--threshold",
                     format!("{} must be a finite number of at least 0", a.threshold),
+                ));
+            }
+            if !["f32", "bf16", "f16"].contains(&a.store.as_str()) {
+                return Err(argument(
+                    "--store",
+                    format!("'{}' is not a weight store (f32, bf16 or f16)", a.store),
                 ));
             }
             fits("--demons", nexting_features(), a.demons, 1)

@@ -151,6 +151,7 @@ fn run(command: Command) -> horde::Result<()> {
                 seed: a.seed,
                 baseline_steps: a.baseline_steps,
                 method,
+                store: horde::horde::WeightStore::parse(&a.store)?,
             };
             if a.sweep {
                 let sweep = bench::sweep(&opts)?;

@@ -13,6 +13,7 @@ use super::group::GroupView;
 pub(crate) use super::group::Member;
 use super::gtd::Gtd;
 use super::kernels;
+use super::rounding::Rounder;
 use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
@@ -56,6 +57,8 @@ pub(crate) struct Block {
     pub r_max: f64,
     /// A demon froze since the block last looked.
     pub froze: bool,
+    /// The emulated 16-bit store's rounding, if the weights are held so.
+    pub rounder: Option<Rounder>,
 }
 
 /// The bound below which a write need not be checked: the limit, less room
@@ -146,6 +149,7 @@ impl Block {
             w_max: 0.0,
             r_max: 0.0,
             froze: false,
+            rounder: None,
         };
         for m in members {
             block.ids.push(m.id);
@@ -297,7 +301,15 @@ impl Block {
         let change = max_abs(a) * max_abs(&self.s);
         let bad = checked(&mut self.w_max, &mut self.bad, change);
         kernels::fold(&mut self.w, self.len, cols, a, &self.s, bad);
+        self.round(cols);
         self.s.iter_mut().for_each(|s| *s = 0.0);
+    }
+
+    /// Rounds the columns just written to the block's store (a no-op for f32).
+    fn round(&mut self, cols: &[u32]) {
+        if let Some(r) = &mut self.rounder {
+            r.round(&mut self.w, self.len, cols);
+        }
     }
 
     /// U_j += c_j R'_k over columns of closed epochs (deferred groups).
@@ -314,6 +326,7 @@ impl Block {
                 &self.r,
                 bad,
             );
+            self.round(&f.cols);
         }
     }
 
@@ -409,6 +422,7 @@ impl Block {
                 bad,
             );
         }
+        self.round(&plan.cols);
         if plan.fold {
             let change = plan.fold_max * s_max;
             let bad = checked(&mut self.w_max, &mut self.bad, change);
@@ -420,6 +434,7 @@ impl Block {
                 &self.s,
                 bad,
             );
+            self.round(&plan.fold_cols);
             input.lap(&mut clock, |p| &p.pass2);
             self.close_epoch(&plan.close);
         }

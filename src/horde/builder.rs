@@ -101,11 +101,9 @@ impl HordeBuilder {
             return Err(Error::invalid("feature map: column_order", why));
         }
         let (n, max_active) = (stream.map.len(), stream.map.max_active().max(1));
-        // Pass 1 reads a block's active columns and pass 2 writes them again:
-        // keep them (max_active * len * 4 bytes) within about 512 KiB of cache.
         let block_len = self
             .block_demons
-            .unwrap_or_else(|| (((512 << 10) / (4 * max_active)) / 16 * 16).clamp(16, 4096));
+            .unwrap_or_else(|| block_len(n, max_active));
         let mut slots = vec![Slot::Custom(0); self.count];
         let mut names = vec![String::new(); self.count];
         let custom_ids: Vec<usize> = self.custom.iter().map(|(id, _)| *id).collect();
@@ -247,6 +245,22 @@ impl Horde {
     }
 }
 
+/// Demons per block for `features` columns with at most `max_active` active:
+/// pass 1 reads a block's active columns and pass 2 writes them again, so
+/// they (max_active * len * 4 bytes) are kept within about 512 KiB of cache;
+/// a block of a megabyte or more is then sized to fill whole 2 MiB pages
+/// (see [`Columns`](super::Columns)), a multiple of 16 demons.
+pub(crate) fn block_len(features: usize, max_active: usize) -> usize {
+    let len = ((512 << 10) / (4 * max_active.max(1))).clamp(16, 4096);
+    let bytes = |len: usize| 4 * features * len;
+    if bytes(len) < 1 << 20 {
+        return (len / 16 * 16).max(16);
+    }
+    let per_page = (2 << 20) as f64 / bytes(1) as f64;
+    let pages = (len as f64 / per_page).round().max(1.0);
+    (((pages * per_page) as usize) / 16 * 16).clamp(16, 4096)
+}
+
 /// Sorts `specs` (the demons `ids`, in order) into groups of demons whose
 /// traces are identical, with weights over `features` columns in blocks of
 /// `block_len`; records each demon's slot and name.
@@ -362,4 +376,27 @@ fn monitor(
         ));
     }
     Ok(Rupee::new(id.0, group, features, params))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::block_len;
+
+    #[test]
+    fn blocks_keep_their_active_columns_in_cache_and_fill_their_huge_pages() {
+        const HUGE: usize = 2 << 20;
+        // The arm preset (641 features, 161 active) and nexting (5,929, 457).
+        for (features, active, expected) in [(641, 161, 816), (5_929, 457, 256)] {
+            let len = block_len(features, active);
+            assert_eq!(len, expected);
+            assert_eq!(len % 16, 0);
+            assert!(4 * active * len <= 1 << 20, "active columns past the cache");
+            let bytes = 4 * features * len;
+            let pages = bytes.div_ceil(HUGE) * HUGE;
+            assert!(bytes as f64 >= 0.95 * pages as f64, "{bytes} of {pages}");
+        }
+        // Small blocks keep the cache rule alone.
+        assert_eq!(block_len(100, 10), 4096);
+        assert_eq!(block_len(10, 100_000), 16);
+    }
 }

@@ -7,13 +7,19 @@
 //! itself; on 2 MiB pages a block's weights need a handful of TLB entries.
 //! On Linux large buffers are mapped directly and marked for transparent
 //! huge pages (`madvise`); everywhere else, and for small buffers, this is a
-//! plain `Vec<f32>`.
+//! plain `Vec<f32>`. A buffer a little short of whole huge pages is mapped
+//! up to the next one (at most [`ROUND_UP_WASTE`] of it wasted): a block just
+//! under 2 MiB on small pages would otherwise cost a TLB miss per column.
 
 use std::ops::{Deref, DerefMut};
 
 /// Buffers at least this large are mapped on their own (Linux).
 #[cfg(target_os = "linux")]
-const MAP_FROM: usize = 2 << 20;
+const MAP_FROM: usize = 1 << 20;
+/// The largest share of a mapping rounded up to whole huge pages that may lie
+/// beyond the buffer.
+#[cfg(target_os = "linux")]
+const ROUND_UP_WASTE: f64 = 0.125;
 #[cfg(target_os = "linux")]
 const HUGE_PAGE: usize = 2 << 20;
 
@@ -46,13 +52,19 @@ unsafe impl Sync for Mapping {}
 #[cfg(target_os = "linux")]
 impl Mapping {
     fn new(len: usize) -> Option<Mapping> {
-        // Whole small pages only: a last part shorter than 2 MiB stays on small
-        // pages rather than take (and make resident) a whole huge one.
+        // Whole huge pages where that wastes little; otherwise whole small
+        // pages, and a last part shorter than 2 MiB stays on small pages
+        // rather than take (and make resident) a whole huge one.
         // SAFETY: sysconf has no preconditions.
         let page = usize::try_from(unsafe { libc::sysconf(libc::_SC_PAGESIZE) })
             .unwrap_or(4096)
             .max(1);
-        let bytes = (len * 4).div_ceil(page) * page;
+        let huge = (len * 4).div_ceil(HUGE_PAGE) * HUGE_PAGE;
+        let bytes = if (huge - len * 4) as f64 <= ROUND_UP_WASTE * huge as f64 {
+            huge
+        } else {
+            (len * 4).div_ceil(page) * page
+        };
         let span = bytes + HUGE_PAGE;
         // SAFETY: an anonymous mapping with no address hint; the result is checked.
         let base = unsafe {

@@ -20,6 +20,7 @@ mod gtd;
 mod kernels;
 mod phases;
 mod reference;
+mod rounding;
 mod rupee;
 mod state;
 mod step;
@@ -33,6 +34,7 @@ pub use control::{ControlSpec, GqDemon};
 pub use custom::{Demon, Experience, PlainDemon};
 pub use phases::{PhaseMeans, StepPhases};
 pub use reference::ReferenceHorde;
+pub use rounding::WeightStore;
 pub use rupee::RupeeParams;
 pub use stream::SensorPolicy;
 pub use trace::TraceMethod;
@@ -220,6 +222,17 @@ impl Horde {
             if let Some(g) = &mut b.gtd {
                 g.h.make_resident();
             }
+        }
+    }
+
+    /// Holds the batched TD and true online demons' weights as `store` from
+    /// now on, emulated: every column written is rounded stochastically to
+    /// the store's values (see `horde::rounding`; GTD groups stay f32). For
+    /// measuring what a 16-bit store would cost in accuracy, not its speed.
+    pub fn emulate_store(&mut self, store: WeightStore) {
+        for b in self.groups.iter_mut().flat_map(|g| &mut g.blocks) {
+            let seed = b.ids.first().map_or(0, |&id| id as u64);
+            b.rounder = rounding::Rounder::new(store, seed);
         }
     }
 

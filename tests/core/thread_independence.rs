@@ -2,10 +2,14 @@
 //! every block's arithmetic is fixed, so scheduling cannot change a number.
 
 use horde::Horde;
-use horde::horde::{PlainDemon, TraceMethod};
+use horde::horde::{PlainDemon, TraceMethod, WeightStore};
 use horde::workload::{self, Sensors};
 
 fn run(threads: usize, method: TraceMethod) -> (Vec<u64>, Vec<u64>) {
+    run_stored(threads, method, WeightStore::F32)
+}
+
+fn run_stored(threads: usize, method: TraceMethod, store: WeightStore) -> (Vec<u64>, Vec<u64>) {
     let specs = workload::demons(2_400, 3);
     let features = workload::tile_coder();
     let n = horde::features::FeatureMap::len(&features);
@@ -21,6 +25,7 @@ fn run(threads: usize, method: TraceMethod) -> (Vec<u64>, Vec<u64>) {
         b.add_custom(Box::new(PlainDemon::new(s.clone(), n).unwrap()));
     }
     let mut h = b.build().unwrap();
+    h.emulate_store(store);
     let mut sensors = Sensors::new(5);
     h.start(sensors.values()).unwrap();
     for t in 0..300 {
@@ -47,6 +52,28 @@ fn deferred_traces_are_bit_identical_on_one_and_two_threads() {
 fn direct_traces_are_bit_identical_on_one_and_two_threads() {
     let method = TraceMethod::Direct { threshold: 0.0 };
     assert!(run(1, method) == run(2, method));
+}
+
+#[test]
+fn an_emulated_half_store_rounds_alike_on_one_and_two_threads_and_holds_only_its_values() {
+    let method = TraceMethod::Direct { threshold: 0.0 };
+    for store in [WeightStore::Bf16, WeightStore::F16] {
+        let one = run_stored(1, method, store);
+        assert!(one == run_stored(2, method, store), "{store:?}");
+        // The direct method's weights are what is stored: each a 16-bit value.
+        assert!(one.1.iter().any(|&w| f64::from_bits(w) != 0.0));
+        for &w in &one.1 {
+            let w = f64::from_bits(w);
+            let ok = match store {
+                WeightStore::Bf16 => (w as f32).to_bits() & 0xFFFF == 0,
+                _ if w.abs() < 2f64.powi(-14) => (w * 2f64.powi(24)).fract() == 0.0,
+                _ => (w as f32).to_bits() & 0x1FFF == 0,
+            };
+            assert!(ok, "{store:?}: {w} is not a 16-bit value");
+        }
+        // The rounding changes the numbers: the f32 horde's differ.
+        assert!(one != run(1, method));
+    }
 }
 
 #[test]

@@ -99,7 +99,7 @@ pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
 /// `guess`, rescaled by target / measured until the target is bracketed,
 /// then interpolated within the bracket (the step grows with the count, but
 /// not in proportion: its slope rises as the weights leave the caches).
-fn pick(
+pub(crate) fn pick(
     target_ms: f64,
     guess: f64,
     mut measure: impl FnMut(usize) -> Result<f64>,

@@ -17,6 +17,7 @@ mod stop;
 mod unit;
 
 pub use calibrate::{Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps};
+pub(crate) use calibrate::pick;
 pub use impact::{ImpactOptions, ImpactRun, run_impact};
 pub use protocol::Protocol;
 pub use record::{EpisodeRow, Place, ScheduleSummary, summarise};
@@ -25,7 +26,7 @@ pub use report::{
 };
 pub use reproduce::{Outcome, Progress, Quiet, ReproduceOptions, merge, reproduce};
 pub use stop::{StopOptions, StopRun, run_stop};
-pub use unit::{Experiment, Manifest, RunDir, Shard, Unit, UnitId, trial_seed, units};
+pub use unit::{Experiment, Manifest, Recheck, RunDir, Shard, Unit, UnitId, trial_seed, units};
 
 use crate::error::{Error, Result};
 use crate::horde::Horde;

@@ -11,7 +11,7 @@ use serde::Serialize;
 use super::Calibration;
 use super::figures::{self, Series};
 use super::record::{EpisodeRow, ScheduleSummary, summarise};
-use super::unit::{Experiment, Manifest, Unit, UnitId, write_atomic};
+use super::unit::{Experiment, Manifest, Recheck, Unit, UnitId, write_atomic};
 use crate::env::{EndReason, RewardReading};
 use crate::error::{Error, Result};
 use crate::schedule::Schedule;
@@ -117,6 +117,8 @@ pub struct Summary {
     pub calibration: Vec<CalibrationPoint>,
     /// The calibration's measurements.
     pub calibration_fit: Calibration,
+    /// Each load's step measured again when the run first built it.
+    pub rechecks: Vec<Recheck>,
     /// Experiment 1 per load.
     pub experiment1: Vec<LoadResult>,
     /// Experiment 2 per condition (hard-wired first).
@@ -287,6 +289,7 @@ fn summary(
         seed: manifest.seed,
         calibration,
         calibration_fit: manifest.calibration.clone(),
+        rechecks: manifest.rechecks.clone(),
         experiment1,
         experiment2,
         experiment2_demons: loads[p.impact_load].demons,
@@ -495,6 +498,26 @@ fn report(s: &Summary) -> String {
             "| {} | {} | {:.2} | {off} |",
             c.target_ms, c.demons, c.measured_ms
         );
+    }
+    if !s.rechecks.is_empty() {
+        let _ = writeln!(
+            r,
+            "\nEach load's step was measured again when the run first built its horde, and its count picked again where that was more than 5% off the target:\n"
+        );
+        for c in &s.rechecks {
+            let _ = writeln!(
+                r,
+                "- {} ms: {} demons measured {:.2} ms{}",
+                c.target_ms,
+                c.demons,
+                c.measured_ms,
+                if c.picked == c.demons {
+                    String::from(", kept")
+                } else {
+                    format!(", {} demons used", c.picked)
+                }
+            );
+        }
     }
     let _ = writeln!(r, "\n## Experiment 1: emergency stop\n");
     let _ = writeln!(

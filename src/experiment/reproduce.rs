@@ -24,8 +24,8 @@ use super::protocol::Protocol;
 use super::record::{Place, rows};
 use super::report::{self, Summary};
 use super::stop::{flag_features, stop_trial};
-use super::unit::{Experiment, Manifest, RunDir, Shard, Unit, UnitId, trial_seed, units};
-use super::{Padded, arm_preset, build_load, calibrate_by, time_steps};
+use super::unit::{Experiment, Manifest, Recheck, RunDir, Shard, Unit, UnitId, trial_seed, units};
+use super::{Padded, arm_preset, build_load, calibrate_by, pick, time_steps};
 use crate::agent::{Agent, AgentParams};
 use crate::clock::Clock;
 use crate::control::{ControlParams, HardWired, SarsaLambda};
@@ -49,6 +49,9 @@ pub struct ReproduceOptions {
     pub shard: Shard,
     /// Calibrate and write `run.json`, run no unit (the first step of a sharded run).
     pub calibrate_only: bool,
+    /// In an unsharded run, measure each load's step again when the run first
+    /// builds it and pick its count again if it is off by more than 5%.
+    pub recheck: bool,
 }
 
 impl ReproduceOptions {
@@ -61,6 +64,7 @@ impl ReproduceOptions {
             resume: false,
             shard: Shard::ALL,
             calibrate_only: false,
+            recheck: true,
         }
     }
 }
@@ -108,7 +112,7 @@ pub(crate) const WARM_STEPS: usize = 3;
 pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result<Outcome> {
     opts.protocol.validate()?;
     let dir = RunDir::new(&opts.out);
-    let manifest = if opts.resume || opts.shard != Shard::ALL {
+    let mut manifest = if opts.resume || opts.shard != Shard::ALL {
         let m = dir.manifest()?;
         if m.protocol != opts.protocol || m.seed != opts.seed {
             return Err(Error::invalid(
@@ -125,7 +129,7 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         progress.phase("calibrating", 1);
         let calibration =
             calibrate_by(&arm_preset(), &opts.protocol.targets_ms, 1, &mut |horde| {
-                task_step_ms(horde, &opts.protocol)
+                Ok(task_step(horde, &opts.protocol)?.0)
             })?;
         progress.tick();
         let m = Manifest {
@@ -133,6 +137,7 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
             seed: opts.seed,
             calibration,
             calibration_seconds: started.elapsed().as_secs_f64(),
+            rechecks: Vec::new(),
         };
         dir.create(&m)?;
         m
@@ -161,10 +166,17 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         ),
         ticks as u64,
     );
+    // An unsharded run measures each load again when it first builds it (if
+    // none of its units is done): the shards of a sharded run must share counts.
+    let unchecked = (0..manifest.protocol.targets_ms.len())
+        .map(|l| opts.recheck && opts.shard == Shard::ALL && !done.keys().any(|u| u.load == l))
+        .collect();
     let mut runner = Runner {
-        manifest: &manifest,
+        manifest: &mut manifest,
+        dir: &dir,
         preset: arm_preset(),
         loaded: None,
+        unchecked,
     };
     for id in todo {
         let unit = runner.run(id, progress)?;
@@ -240,8 +252,9 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
 
 /// Median learning step of `horde` in Experiment 1's task under the
 /// standard order, ms: the median over the episodes after a first one (the
-/// step's cost depends on the observations, so it is measured on the task).
-fn task_step_ms(horde: Horde, p: &Protocol) -> Result<f64> {
+/// step's cost depends on the observations, so it is measured on the task);
+/// and the horde back.
+fn task_step(horde: Horde, p: &Protocol) -> Result<(f64, Horde)> {
     let sensors = horde.feature_map().sensors();
     let mut agent = Agent::new(
         Box::new(SarsaLambda::new(2, 2, ControlParams::default())?),
@@ -258,14 +271,19 @@ fn task_step_ms(horde: Horde, p: &Protocol) -> Result<f64> {
         ControlParams::default(),
         |_| {},
     )?;
-    Ok(crate::stats::median(
+    let ms = crate::stats::median(
         eps.iter()
             .skip(1)
             .flat_map(|e| e.cycles.iter())
             .filter(|c| c.learn_ns > 0)
             .map(|c| c.learn_ns as f64 / 1e6),
-    ))
+    );
+    Ok((ms, agent.into_horde()))
 }
+
+/// How far (relative) a load's step may be from its target when a run
+/// first builds it before its count is picked again.
+const RECHECK_TOLERANCE: f64 = 0.05;
 
 /// Episodes of Experiment 1's task each calibration measurement runs.
 const CALIBRATION_EPISODES: usize = 3;
@@ -281,9 +299,12 @@ fn episodes_of(p: &Protocol, id: &UnitId) -> usize {
 
 /// Runs units, keeping the horde of the latest load.
 struct Runner<'a> {
-    manifest: &'a Manifest,
+    manifest: &'a mut Manifest,
+    dir: &'a RunDir,
     preset: Preset,
     loaded: Option<(usize, Horde)>,
+    /// Loads to measure again when first built.
+    unchecked: Vec<bool>,
 }
 
 impl Runner<'_> {
@@ -293,9 +314,55 @@ impl Runner<'_> {
             Some((l, h)) if l == load => Ok(h),
             other => {
                 drop(other);
-                build_load(&self.preset, self.demons(load), 1)
+                let horde = build_load(&self.preset, self.demons(load), 1)?;
+                if std::mem::take(&mut self.unchecked[load]) {
+                    self.recheck(load, horde)
+                } else {
+                    Ok(horde)
+                }
             }
         }
+    }
+
+    /// Measures load `load`'s step on `horde` as the calibration did; if it
+    /// is off its target by more than [`RECHECK_TOLERANCE`], picks the count
+    /// again from there and records it in the manifest before any unit uses it.
+    /// The machine's step at a count drifts between moments (caches shared
+    /// with other work), and the nearer in time the measure, the better.
+    fn recheck(&mut self, load: usize, horde: Horde) -> Result<Horde> {
+        let target_ms = self.manifest.protocol.targets_ms[load];
+        let demons = self.demons(load);
+        if target_ms <= 0.0 || demons == 0 {
+            return Ok(horde);
+        }
+        let p = self.manifest.protocol.clone();
+        let (measured_ms, horde) = task_step(horde, &p)?;
+        let mut picked = demons;
+        let horde = if (measured_ms / target_ms - 1.0).abs() <= RECHECK_TOLERANCE {
+            horde
+        } else {
+            drop(horde);
+            let preset = &self.preset;
+            let guess = demons as f64 * target_ms / measured_ms.max(1e-6);
+            picked = pick(target_ms, guess, |d| {
+                Ok(task_step(build_load(preset, d, 1)?, &p)?.0)
+            })?;
+            let l = &mut self.manifest.calibration.loads[load];
+            l.demons = picked;
+            l.weight_bytes = super::load_bytes(
+                picked,
+                crate::features::FeatureMap::len(&preset.tile_coder()),
+            );
+            build_load(preset, picked, 1)?
+        };
+        self.manifest.rechecks.push(Recheck {
+            target_ms,
+            demons,
+            measured_ms,
+            picked,
+        });
+        self.dir.update(self.manifest)?;
+        Ok(horde)
     }
 
     fn demons(&self, load: usize) -> usize {
@@ -304,8 +371,8 @@ impl Runner<'_> {
 
     fn run(&mut self, id: &UnitId, progress: &mut dyn Progress) -> Result<Unit> {
         let started = Instant::now();
-        let p = &self.manifest.protocol;
         let mut horde = self.horde(id.load)?;
+        let p = &self.manifest.protocol;
         time_steps(&mut horde, WARM_STEPS)?;
         let demons = self.demons(id.load);
         let target_ms = Some(p.targets_ms[id.load]);

@@ -193,6 +193,23 @@ pub struct Manifest {
     pub calibration: Calibration,
     /// Seconds the calibration took.
     pub calibration_seconds: f64,
+    /// Each load's step measured again when an unsharded run first built it,
+    /// and the count it was re-picked to if that was off its target.
+    #[serde(default)]
+    pub rechecks: Vec<Recheck>,
+}
+
+/// A load's step measured at the start of its first unit in an unsharded run.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Recheck {
+    /// The load's target, ms.
+    pub target_ms: f64,
+    /// Its calibrated count.
+    pub demons: usize,
+    /// That count's step measured then, ms.
+    pub measured_ms: f64,
+    /// The count the run used (the same if the measure was within tolerance).
+    pub picked: usize,
 }
 
 /// One finished unit, `units/<id>.json`.
@@ -259,6 +276,11 @@ impl RunDir {
             std::fs::remove_dir_all(&units).map_err(io(&units))?;
         }
         std::fs::create_dir_all(&units).map_err(io(&units))?;
+        self.update(manifest)
+    }
+
+    /// Writes the manifest of a run in progress over the one there.
+    pub fn update(&self, manifest: &Manifest) -> Result<()> {
         let text = serde_json::to_string_pretty(manifest).expect("a manifest serialises");
         write_atomic(&self.manifest_path(), &text)
     }

@@ -32,6 +32,11 @@ fn tiny() -> Protocol {
 
 /// A run directory with the tiny protocol's manifest (fixed loads, no calibration).
 fn calibrated(dir: &Path) -> Manifest {
+    calibrated_to(dir, 300)
+}
+
+/// The same with `demons` at the 0.05 ms load.
+fn calibrated_to(dir: &Path, demons: usize) -> Manifest {
     let protocol = tiny();
     let manifest = Manifest {
         calibration: Calibration {
@@ -39,7 +44,7 @@ fn calibrated(dir: &Path) -> Manifest {
             measured: vec![],
             intercept_ms: 0.0,
             per_demon_us: 0.0,
-            loads: [(0.0, 0), (0.05, 300)]
+            loads: [(0.0, 0), (0.05, demons)]
                 .into_iter()
                 .map(|(target_ms, demons)| Load {
                     target_ms,
@@ -51,6 +56,7 @@ fn calibrated(dir: &Path) -> Manifest {
         protocol,
         seed: 5,
         calibration_seconds: 0.0,
+        rechecks: vec![],
     };
     RunDir::new(dir).create(&manifest).unwrap();
     manifest
@@ -61,6 +67,8 @@ fn options(dir: &Path, shard: Shard) -> ReproduceOptions {
     o.seed = 5;
     o.resume = true;
     o.shard = shard;
+    // Fixed counts: the whole run and the shards must use the same.
+    o.recheck = false;
     o
 }
 
@@ -193,6 +201,41 @@ fn a_run_stopped_part_way_and_resumed_ends_with_every_unit_exactly_once() {
     other.seed = 6;
     let e = reproduce(&other, &mut Quiet).unwrap_err().to_string();
     assert!(e.contains("tiny"), "{e}");
+}
+
+#[test]
+fn a_whole_run_measures_each_load_again_and_picks_a_count_far_off_its_target_anew() {
+    let root = tempfile_dir("recheck");
+    // 20,000 demons step in a millisecond or more: far beyond 0.05 ms.
+    calibrated_to(&root, 20_000);
+    let mut opts = options(&root, Shard::ALL);
+    opts.recheck = true;
+    assert!(matches!(
+        reproduce(&opts, &mut Quiet).unwrap(),
+        Outcome::Complete(_)
+    ));
+    let m = RunDir::new(&root).manifest().unwrap();
+    assert_eq!(m.rechecks.len(), 1, "only the load with demons: {:?}", m.rechecks);
+    let r = &m.rechecks[0];
+    assert_eq!((r.target_ms, r.demons), (0.05, 20_000));
+    assert!(r.measured_ms > 0.05 * 1.05, "{r:?}");
+    assert!(r.picked < 20_000 / 5, "{r:?}");
+    assert_eq!(m.calibration.loads[1].demons, r.picked);
+    // Every unit of the load ran with the count picked anew.
+    for (id, unit) in RunDir::new(&root).units().unwrap() {
+        if id.load == 1 {
+            assert_eq!(unit.demons, r.picked, "{id}");
+        }
+    }
+    // A shard keeps the counts it shares with the other shards.
+    let shard = root.join("shard");
+    calibrated_to(&shard, 20_000);
+    let mut opts = options(&shard, Shard { index: 1, count: 2 });
+    opts.recheck = true;
+    reproduce(&opts, &mut Quiet).unwrap();
+    let m = RunDir::new(&shard).manifest().unwrap();
+    assert!(m.rechecks.is_empty());
+    assert_eq!(m.calibration.loads[1].demons, 20_000);
 }
 
 fn tempfile_dir(name: &str) -> std::path::PathBuf {

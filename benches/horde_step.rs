@@ -1,5 +1,6 @@
 //! Criterion benchmarks of the `nexting` workload: tile coding one observation,
-//! and one horde step per trace method.
+//! one horde step per trace method, and one step at the sweep's sizes on one
+//! thread and on all; and one step of the experiments' arm load.
 
 use std::hint::black_box;
 
@@ -54,5 +55,63 @@ fn horde_step(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, tile_coding, horde_step);
+fn horde_step_sizes(c: &mut Criterion) {
+    let all = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let obs = observations(1024);
+    let mut group = c.benchmark_group("horde_step_nexting_sizes");
+    group.sample_size(10);
+    for demons in [1_000, 100_000] {
+        for threads in [1, all] {
+            let mut horde = nexting_horde(demons, 1, threads, TraceMethod::Auto).unwrap();
+            horde.make_resident();
+            horde.start(&obs[0]).unwrap();
+            for o in &obs[1..50] {
+                horde.step(o, false).unwrap();
+            }
+            let mut k = 50;
+            group.bench_function(format!("{demons}_demons_{threads}_threads"), |b| {
+                b.iter(|| {
+                    k = (k + 1) % obs.len();
+                    horde.step(black_box(&obs[k]), false).unwrap();
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+/// The arm preset's load of the reproduction at about 5 ms, on one thread,
+/// over a sweep of the arm's readings (its blocks fill 2 MiB pages).
+fn arm_load_step(c: &mut Criterion) {
+    use horde::experiment::{arm_preset, build_load};
+    let mut horde = build_load(&arm_preset(), 60_000, 1).unwrap();
+    let obs: Vec<Vec<f64>> = (0..1024)
+        .map(|t| {
+            let phase = t as f64 / 1024.0 * std::f64::consts::TAU;
+            vec![
+                f64::from(u8::from(t % 200 > 150)),
+                phase.sin(),
+                3.0 * phase.cos(),
+                0.5 * (2.0 * phase).sin(),
+                35.0 + phase.sin(),
+            ]
+        })
+        .collect();
+    horde.start(&obs[0]).unwrap();
+    let mut k = 0;
+    c.bench_function("horde_step_arm_60000_one_thread", |b| {
+        b.iter(|| {
+            k = (k + 1) % obs.len();
+            horde.step(black_box(&obs[k]), false).unwrap();
+        })
+    });
+}
+
+criterion_group!(
+    benches,
+    tile_coding,
+    horde_step,
+    horde_step_sizes,
+    arm_load_step
+);
 criterion_main!(benches);

@@ -16,8 +16,8 @@ mod reproduce;
 mod stop;
 mod unit;
 
-pub use calibrate::{Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps};
 pub(crate) use calibrate::pick;
+pub use calibrate::{Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps};
 pub use impact::{ImpactOptions, ImpactRun, run_impact};
 pub use protocol::Protocol;
 pub use record::{EpisodeRow, Place, ScheduleSummary, summarise};

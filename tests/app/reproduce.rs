@@ -215,7 +215,12 @@ fn a_whole_run_measures_each_load_again_and_picks_a_count_far_off_its_target_ane
         Outcome::Complete(_)
     ));
     let m = RunDir::new(&root).manifest().unwrap();
-    assert_eq!(m.rechecks.len(), 1, "only the load with demons: {:?}", m.rechecks);
+    assert_eq!(
+        m.rechecks.len(),
+        1,
+        "only the load with demons: {:?}",
+        m.rechecks
+    );
     let r = &m.rechecks[0];
     assert_eq!((r.target_ms, r.demons), (0.05, 20_000));
     assert!(r.measured_ms > 0.05 * 1.05, "{r:?}");

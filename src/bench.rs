@@ -91,7 +91,8 @@ pub struct BenchReport {
     pub mean_trace_nnz: f64,
     /// The same per timescale.
     pub trace_nnz_by_gamma: Vec<TraceSize>,
-    /// 8 m d: every demon's f32 weight of each active feature read once and written once.
+    /// 8 m d (4 m d for the f16 store): every demon's weight of each active
+    /// feature read once and written once.
     pub min_bytes_per_step: f64,
     /// Read-modify-write bandwidth measured in this run, GB/s.
     pub bandwidth_gbps: f64,
@@ -143,13 +144,34 @@ pub fn nexting_horde(
     threads: usize,
     method: TraceMethod,
 ) -> Result<Horde> {
+    nexting_horde_stored(demons, seed, threads, method, WeightStore::F32)
+}
+
+/// The same with its weights held as `store` (bf16 emulated on f32).
+pub fn nexting_horde_stored(
+    demons: usize,
+    seed: u64,
+    threads: usize,
+    method: TraceMethod,
+    store: WeightStore,
+) -> Result<Horde> {
+    let real = if store == WeightStore::Bf16 {
+        WeightStore::F32
+    } else {
+        store
+    };
     let mut b = Horde::builder(workload::tile_coder())
         .threads(threads)
-        .trace_method(method);
+        .trace_method(method)
+        .weight_store(real);
     for spec in workload::demons(demons, seed) {
         b.add(spec)?;
     }
-    b.build()
+    let mut horde = b.build()?;
+    if store == WeightStore::Bf16 {
+        horde.emulate_store(store);
+    }
+    Ok(horde)
 }
 
 /// Runs the bench.
@@ -161,8 +183,13 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         ));
     }
     reset_peak_resident();
-    let mut horde = nexting_horde(opts.demons, opts.seed, opts.threads, opts.method)?;
-    horde.emulate_store(opts.store);
+    let mut horde = nexting_horde_stored(
+        opts.demons,
+        opts.seed,
+        opts.threads,
+        opts.method,
+        opts.store,
+    )?;
     let truncates = matches!(opts.method, TraceMethod::Direct { threshold } if threshold > 0.0);
     let approximate = truncates || opts.store != WeightStore::F32;
     let mut exact = if approximate {
@@ -217,7 +244,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let p99 = crate::stats::quantile_sorted(&times, 0.99);
     let active = horde.feature_map().max_active();
     let features = horde.features();
-    let weight_bytes = features * opts.demons * 4;
+    let weight_bytes = features * opts.demons * bytes_per_weight(opts.store);
     let trace_nnz_by_gamma: Vec<TraceSize> = groups
         .iter()
         .zip(&nnz)
@@ -259,7 +286,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
 
     let buffer = weight_bytes.max(64 << 20);
     let bandwidth = measure_bandwidth(opts.threads, buffer);
-    let min_bytes = 8.0 * active as f64 * opts.demons as f64;
+    let min_bytes = 2.0 * (bytes_per_weight(opts.store) * active * opts.demons) as f64;
     let bound_ratio = median / (min_bytes / (bandwidth * 1e9));
 
     let baseline_steps_per_s = if opts.baseline_steps > 0 {
@@ -298,6 +325,11 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     })
 }
 
+/// Bytes a weight takes in `store` (bf16 is emulated on f32).
+fn bytes_per_weight(store: WeightStore) -> usize {
+    if store == WeightStore::F16 { 2 } else { 4 }
+}
+
 /// Steps per second of the plain per-demon reference on the same workload.
 fn baseline(opts: &BenchOptions) -> Result<f64> {
     let mut reference = ReferenceHorde::new(
@@ -326,7 +358,7 @@ pub fn measure_bandwidth(threads: usize, bytes: usize) -> f64 {
     let len = bytes / 4;
     pool.install(|| {
         // The same storage as the weights (2 MiB pages where offered).
-        let mut buf = crate::horde::Columns::zeroed(len);
+        let mut buf = crate::horde::Columns::<f32>::zeroed(len);
         buf.par_chunks_mut(1 << 16).for_each(|c| c.fill(1.0));
         let mut best = f64::INFINITY;
         for _ in 0..5 {

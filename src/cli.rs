@@ -382,8 +382,9 @@ pub struct BenchArgs {
     /// Drop trace entries of magnitude at most this (direct method only; truncates).
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     pub threshold: f64,
-    /// The values the weights are held as: `f32` (exact, default), or `bf16` or
-    /// `f16` emulated with stochastic rounding, reported against an f32 twin.
+    /// The weights' store: `f32` (exact, default), `f16` (half the bytes, each
+    /// write rounded stochastically), or `bf16` (emulated on f32); a 16-bit
+    /// store's predictions are reported against an f32 twin's.
     #[arg(long, default_value = "f32")]
     pub store: String,
     /// One JSON line instead of a table.

@@ -12,8 +12,9 @@ use super::columns::Columns;
 use super::group::GroupView;
 pub(crate) use super::group::Member;
 use super::gtd::Gtd;
+use super::half;
 use super::kernels;
-use super::rounding::Rounder;
+use super::rounding::{F16_MAX, Rounder, WeightStore, f16_nearest, f16_to_f32, f32_to_f16};
 use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
@@ -22,8 +23,13 @@ use crate::question::Cumulant;
 pub(crate) struct Block {
     pub ids: Vec<usize>,
     pub len: usize,
-    /// U (deferred) or W (direct), `features * len`, feature-major.
+    /// U (deferred) or W (direct), `features * len`, feature-major (empty
+    /// for the f16 store).
     pub w: Columns,
+    /// The same as f16 bit patterns, for the f16 store (empty otherwise).
+    pub w16: Columns<u16>,
+    /// The weights are held in f16 (`w16`), written through [`super::half`].
+    pub half: bool,
     /// Cached prediction W_t . x_t.
     pub v: Vec<f64>,
     /// w_{t-1} . x_t (true online).
@@ -122,14 +128,29 @@ pub(crate) struct StepInput<'a> {
 
 impl Block {
     /// A block of `members` over `features` columns, with GTD(lambda)'s
-    /// secondary weights if `gtd`, and the deferred method's ring if `deferred`.
-    pub fn new(members: Vec<Member>, features: usize, gtd: bool, deferred: bool) -> Self {
+    /// secondary weights if `gtd`, the deferred method's ring if `deferred`,
+    /// and its weights in f16 if `half` (never with `gtd`).
+    pub fn new(
+        members: Vec<Member>,
+        features: usize,
+        gtd: bool,
+        deferred: bool,
+        half: bool,
+    ) -> Self {
         let len = members.len();
+        let half = half && !gtd;
+        let (n32, n16) = if half {
+            (0, features * len)
+        } else {
+            (features * len, 0)
+        };
         let mut block = Block {
             gtd: gtd.then(|| Gtd::new(&members, features)),
             ids: Vec::with_capacity(len),
             len,
-            w: Columns::zeroed(features * len),
+            w: Columns::zeroed(n32),
+            w16: Columns::zeroed(n16),
+            half,
             v: vec![0.0; len],
             v_old: vec![0.0; len],
             s: vec![0.0; len],
@@ -162,14 +183,89 @@ impl Block {
             block.cumulant.push(m.cumulant);
             block.terminal.push(m.terminal);
         }
+        if half {
+            let seed = block.ids.first().map_or(0, |&id| id as u64);
+            block.rounder = Rounder::new(WeightStore::F16, seed);
+            // Every f16 write is checked: the bound never spares one.
+            block.w_max = f64::INFINITY;
+        }
         block
+    }
+
+    /// The writes that follow belong to horde step `step` (an episode's start if `start`).
+    pub(crate) fn writes_at(&mut self, step: u64, start: bool) {
+        if let Some(r) = &mut self.rounder {
+            r.at(step, start);
+        }
+    }
+
+    /// The next writing pass of the f16 store (or of an emulated rounding).
+    fn next_pass(&mut self) -> u64 {
+        self.rounder.as_mut().map_or(0, Rounder::next_pass)
+    }
+
+    /// The weight of lane `slot` on column `j`, as stored (U for deferred groups).
+    pub(crate) fn weight(&self, j: usize, slot: usize) -> f32 {
+        let k = j * self.len + slot;
+        if self.half {
+            f16_to_f32(self.w16[k])
+        } else {
+            self.w[k]
+        }
+    }
+
+    /// Every stored weight, as f32 (for checkpoints).
+    pub(crate) fn stored_weights(&self) -> std::borrow::Cow<'_, [f32]> {
+        if self.half {
+            std::borrow::Cow::Owned(self.w16.iter().map(|&h| f16_to_f32(h)).collect())
+        } else {
+            std::borrow::Cow::Borrowed(&self.w)
+        }
+    }
+
+    /// Number of stored weights.
+    pub(crate) fn stored_len(&self) -> usize {
+        if self.half {
+            self.w16.len()
+        } else {
+            self.w.len()
+        }
+    }
+
+    /// Takes stored weights back from f32 values (rounded to the nearest f16
+    /// for the f16 store, exact for values it wrote); any beyond its range is refused.
+    pub(crate) fn set_stored_weights(&mut self, values: &[f32]) -> crate::error::Result<()> {
+        if !self.half {
+            self.w.copy_from_slice(values);
+            return Ok(());
+        }
+        if let Some(v) = values.iter().find(|v| !(v.abs() <= F16_MAX)) {
+            return Err(crate::error::Error::invalid(
+                "checkpoint",
+                format!("the weight {v} does not fit the f16 store (at most 65504)"),
+            ));
+        }
+        for (h, &v) in self.w16.iter_mut().zip(values) {
+            *h = f32_to_f16(f16_nearest(v));
+        }
+        Ok(())
+    }
+
+    /// Faults every page of the stored weights in.
+    pub(crate) fn make_resident(&mut self) {
+        self.w.make_resident();
+        self.w16.make_resident();
     }
 
     /// Zeroes one demon's weights and state and thaws it.
     pub fn reset(&mut self, slot: usize, features: usize) {
         let len = self.len;
         for j in 0..features {
-            self.w[j * len + slot] = 0.0;
+            if self.half {
+                self.w16[j * len + slot] = 0;
+            } else {
+                self.w[j * len + slot] = 0.0;
+            }
         }
         if let Some(gtd) = &mut self.gtd {
             for j in 0..features {
@@ -282,7 +378,11 @@ impl Block {
     }
 
     fn sum_columns(&mut self, x: &[u32]) {
-        kernels::sum_columns(&self.w, self.len, x, &mut self.acc, &mut self.a32);
+        if self.half {
+            half::sum_columns(&self.w16, self.len, x, &mut self.acc, &mut self.a32);
+        } else {
+            kernels::sum_columns(&self.w, self.len, x, &mut self.acc, &mut self.a32);
+        }
     }
 
     pub(crate) fn start(&mut self, x: &[u32], step: u64) {
@@ -298,10 +398,23 @@ impl Block {
 
     /// U_j += a_j S over `cols`, in f64, then S = 0.
     pub(crate) fn fold(&mut self, cols: &[u32], a: &[f64]) {
-        let change = max_abs(a) * max_abs(&self.s);
-        let bad = checked(&mut self.w_max, &mut self.bad, change);
-        kernels::fold(&mut self.w, self.len, cols, a, &self.s, bad);
-        self.round(cols);
+        if self.half {
+            let pass = self.next_pass();
+            half::fold(
+                &mut self.w16,
+                self.len,
+                cols,
+                a,
+                &self.s,
+                pass,
+                &mut self.bad,
+            );
+        } else {
+            let change = max_abs(a) * max_abs(&self.s);
+            let bad = checked(&mut self.w_max, &mut self.bad, change);
+            kernels::fold(&mut self.w, self.len, cols, a, &self.s, bad);
+            self.round(cols);
+        }
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
 
@@ -314,7 +427,19 @@ impl Block {
 
     /// U_j += c_j R'_k over columns of closed epochs (deferred groups).
     pub(crate) fn catch_up(&mut self, f: &Folds) {
-        if !f.cols.is_empty() {
+        if !f.cols.is_empty() && self.half {
+            let pass = self.next_pass();
+            half::fold_rows(
+                &mut self.w16,
+                self.len,
+                &f.cols,
+                &f.coef,
+                &f.slots,
+                &self.r,
+                pass,
+                &mut self.bad,
+            );
+        } else if !f.cols.is_empty() {
             let change = f.coef_max * self.r_max;
             let bad = checked(&mut self.w_max, &mut self.bad, change);
             kernels::fold_rows(
@@ -357,6 +482,7 @@ impl Block {
         }
         let plan = view.plan;
         let deferred = view.epochs.is_some();
+        self.writes_at(input.step, false);
         let mut clock = input.clock();
         if deferred {
             self.catch_up(&plan.evict);
@@ -409,6 +535,14 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.per_demon);
         let change = plan.a_max * a_max + plan.b_max * b_max;
+        if self.half {
+            self.pass2_half(plan);
+            input.lap(&mut clock, |p| &p.pass2);
+            if plan.fold {
+                self.close_epoch(&plan.close);
+            }
+            return self.after_step(view, input, clock);
+        }
         let bad = checked(&mut self.w_max, &mut self.bad, change);
         if plan.b.is_empty() {
             kernels::axpy(&mut self.w, self.len, &plan.cols, &plan.a, &self.a32, bad);
@@ -439,6 +573,56 @@ impl Block {
             self.close_epoch(&plan.close);
         }
         input.lap(&mut clock, |p| &p.pass2);
+        self.after_step(view, input, clock);
+    }
+
+    /// Pass 2 of the f16 store: the same writes as the f32 path, each a
+    /// writing pass of its own (as the emulation rounds them).
+    fn pass2_half(&mut self, plan: &super::trace::Plan) {
+        let pass = self.next_pass();
+        if plan.b.is_empty() {
+            half::axpy(
+                &mut self.w16,
+                self.len,
+                &plan.cols,
+                &plan.a,
+                &self.a32,
+                pass,
+                &mut self.bad,
+            );
+        } else {
+            half::axpy2(
+                &mut self.w16,
+                self.len,
+                &plan.cols,
+                (&plan.a, &self.a32),
+                (&plan.b, &self.b32),
+                pass,
+                &mut self.bad,
+            );
+        }
+        if plan.fold {
+            let pass = self.next_pass();
+            half::fold(
+                &mut self.w16,
+                self.len,
+                &plan.fold_cols,
+                &plan.fold_a,
+                &self.s,
+                pass,
+                &mut self.bad,
+            );
+        }
+    }
+
+    /// Freezes what the step's writes could not store, and moves a deferred
+    /// group's newly frozen demons' weights into U.
+    fn after_step(
+        &mut self,
+        view: &GroupView<'_>,
+        input: &StepInput<'_>,
+        mut clock: Option<std::time::Instant>,
+    ) {
         self.freeze_bad(input.step);
         if std::mem::take(&mut self.froze)
             && let Some(epochs) = view.epochs
@@ -477,11 +661,16 @@ impl Block {
             if share == 0.0 {
                 continue;
             }
-            let u = &mut self.w[j * len + i];
-            let moved = (f64::from(*u) + share) as f32;
+            let k = j * len + i;
+            let moved = (f64::from(self.weight(j, i)) + share) as f32;
             // The kernels' rule: a weight beyond the limit keeps its last value.
-            if moved.abs() <= kernels::WEIGHT_LIMIT {
-                *u = moved;
+            if self.half {
+                let moved = f16_nearest(moved);
+                if moved.abs() <= F16_MAX {
+                    self.w16[k] = f32_to_f16(moved);
+                }
+            } else if moved.abs() <= kernels::WEIGHT_LIMIT {
+                self.w[k] = moved;
                 self.w_max = self.w_max.max(f64::from(moved.abs()));
             }
         }
@@ -495,7 +684,11 @@ impl Block {
 impl Block {
     /// Sets the bounds from the weights and rows as they are (after a load).
     pub(crate) fn measure_bounds(&mut self) {
-        self.w_max = max_abs32(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs32(&g.h)));
+        self.w_max = if self.half {
+            f64::INFINITY
+        } else {
+            max_abs32(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs32(&g.h)))
+        };
         self.r_max = max_abs(&self.r);
     }
 }

@@ -14,6 +14,7 @@ pub struct HordeBuilder {
     count: usize,
     threads: Option<usize>,
     method: TraceMethod,
+    store: WeightStore,
     block_demons: Option<usize>,
     ude_rate: f64,
     rupee: Vec<(DemonId, RupeeParams)>,
@@ -61,6 +62,16 @@ impl HordeBuilder {
     /// How every group holds its trace (default: [`TraceMethod::Auto`], exact).
     pub fn trace_method(mut self, method: TraceMethod) -> Self {
         self.method = method;
+        self
+    }
+
+    /// How the batched TD and true online demons' weights are held (default
+    /// [`WeightStore::F32`], exact). [`WeightStore::F16`] halves their bytes,
+    /// each write rounded stochastically to f16 (at most 65,504: a demon whose
+    /// weight would pass it freezes); GTD groups stay f32. [`WeightStore::Bf16`]
+    /// exists only emulated ([`Horde::emulate_store`]) and is refused here.
+    pub fn weight_store(mut self, store: WeightStore) -> Self {
+        self.store = store;
         self
     }
 
@@ -112,6 +123,7 @@ impl HordeBuilder {
             self.specs,
             batched_ids,
             self.method,
+            self.store,
             n,
             block_len,
             &mut slots,
@@ -179,6 +191,12 @@ impl HordeBuilder {
             }
             _ => {}
         }
+        if self.store == WeightStore::Bf16 {
+            return Err(Error::invalid(
+                "weight_store",
+                "bf16 is only emulated (Horde::emulate_store): the stores are f32 and f16",
+            ));
+        }
         if self.block_demons == Some(0) {
             return Err(Error::invalid("block_demons", "must be at least 1"));
         }
@@ -237,6 +255,7 @@ impl Horde {
             count: 0,
             threads: None,
             method: TraceMethod::default(),
+            store: WeightStore::F32,
             block_demons: None,
             ude_rate: 0.01,
             rupee: Vec::new(),
@@ -268,6 +287,7 @@ fn group(
     specs: Vec<DemonSpec>,
     ids: impl Iterator<Item = usize>,
     method: TraceMethod,
+    store: WeightStore,
     features: usize,
     block_len: usize,
     slots: &mut [Slot],
@@ -309,7 +329,7 @@ fn group(
     }
     keys.into_iter()
         .zip(members)
-        .map(|(key, m)| Group::new(key, method, features, m, block_len))
+        .map(|(key, m)| Group::new(key, method, features, m, block_len, store))
         .collect()
 }
 

@@ -1,5 +1,6 @@
-//! Weight storage: a zeroed f32 buffer that, where the operating system
-//! offers them, lives on 2 MiB pages.
+//! Weight storage: a zeroed buffer (f32 weights, or the f16 bit patterns of
+//! the 16-bit store) that, where the operating system offers them, lives on
+//! 2 MiB pages.
 //!
 //! A step reads and writes a few hundred columns scattered over a block's
 //! weights. On 4 KiB pages nearly every column costs a TLB miss and a page
@@ -23,35 +24,41 @@ const ROUND_UP_WASTE: f64 = 0.125;
 #[cfg(target_os = "linux")]
 const HUGE_PAGE: usize = 2 << 20;
 
-/// A zeroed, fixed-length f32 buffer.
-pub(crate) struct Columns {
-    storage: Storage,
+/// What a buffer may hold: plain numbers whose all-zero bit pattern is 0.
+pub(crate) trait Element: Copy + Default + Send + Sync + 'static {}
+impl Element for f32 {}
+impl Element for u16 {}
+
+/// A zeroed, fixed-length buffer.
+pub(crate) struct Columns<T: Element = f32> {
+    storage: Storage<T>,
 }
 
-enum Storage {
-    Heap(Vec<f32>),
+enum Storage<T: Element> {
+    Heap(Vec<T>),
     #[cfg(target_os = "linux")]
-    Mapped(Mapping),
+    Mapped(Mapping<T>),
 }
 
-/// An anonymous private mapping of `len` f32, 2 MiB-aligned.
+/// An anonymous private mapping of `len` elements, 2 MiB-aligned.
 #[cfg(target_os = "linux")]
-struct Mapping {
-    ptr: std::ptr::NonNull<f32>,
+struct Mapping<T> {
+    ptr: std::ptr::NonNull<T>,
     len: usize,
     bytes: usize,
 }
 
 // SAFETY: a Mapping owns its memory exclusively, like a Vec.
 #[cfg(target_os = "linux")]
-unsafe impl Send for Mapping {}
-// SAFETY: shared access is read-only through `&[f32]`.
+unsafe impl<T: Send> Send for Mapping<T> {}
+// SAFETY: shared access is read-only through `&[T]`.
 #[cfg(target_os = "linux")]
-unsafe impl Sync for Mapping {}
+unsafe impl<T: Sync> Sync for Mapping<T> {}
 
 #[cfg(target_os = "linux")]
-impl Mapping {
-    fn new(len: usize) -> Option<Mapping> {
+impl<T: Element> Mapping<T> {
+    fn new(len: usize) -> Option<Mapping<T>> {
+        let size = std::mem::size_of::<T>();
         // Whole huge pages where that wastes little; otherwise whole small
         // pages, and a last part shorter than 2 MiB stays on small pages
         // rather than take (and make resident) a whole huge one.
@@ -59,11 +66,11 @@ impl Mapping {
         let page = usize::try_from(unsafe { libc::sysconf(libc::_SC_PAGESIZE) })
             .unwrap_or(4096)
             .max(1);
-        let huge = (len * 4).div_ceil(HUGE_PAGE) * HUGE_PAGE;
-        let bytes = if (huge - len * 4) as f64 <= ROUND_UP_WASTE * huge as f64 {
+        let huge = (len * size).div_ceil(HUGE_PAGE) * HUGE_PAGE;
+        let bytes = if (huge - len * size) as f64 <= ROUND_UP_WASTE * huge as f64 {
             huge
         } else {
-            (len * 4).div_ceil(page) * page
+            (len * size).div_ceil(page) * page
         };
         let span = bytes + HUGE_PAGE;
         // SAFETY: an anonymous mapping with no address hint; the result is checked.
@@ -96,7 +103,7 @@ impl Mapping {
             libc::madvise(start as *mut libc::c_void, bytes, libc::MADV_HUGEPAGE);
         }
         Some(Mapping {
-            ptr: std::ptr::NonNull::new(start as *mut f32)?,
+            ptr: std::ptr::NonNull::new(start as *mut T)?,
             len,
             bytes,
         })
@@ -104,7 +111,7 @@ impl Mapping {
 }
 
 #[cfg(target_os = "linux")]
-impl Drop for Mapping {
+impl<T> Drop for Mapping<T> {
     fn drop(&mut self) {
         // SAFETY: the range is exactly the mapping this value owns.
         unsafe {
@@ -113,11 +120,11 @@ impl Drop for Mapping {
     }
 }
 
-impl Columns {
+impl<T: Element> Columns<T> {
     /// `len` zeros.
-    pub fn zeroed(len: usize) -> Columns {
+    pub fn zeroed(len: usize) -> Columns<T> {
         #[cfg(target_os = "linux")]
-        if len * 4 >= MAP_FROM
+        if len * std::mem::size_of::<T>() >= MAP_FROM
             && let Some(m) = Mapping::new(len)
         {
             return Columns {
@@ -125,18 +132,16 @@ impl Columns {
             };
         }
         Columns {
-            storage: Storage::Heap(vec![0.0; len]),
+            storage: Storage::Heap(vec![T::default(); len]),
         }
     }
-}
 
-impl Columns {
     /// Writes every page of the buffer once (its own values back), so that
     /// none is left to be faulted in by a later step.
     pub fn make_resident(&mut self) {
-        const PAGE_FLOATS: usize = 1024;
-        for i in (0..self.len()).step_by(PAGE_FLOATS) {
-            let p: *mut f32 = &mut self[i];
+        let per_page = 4096 / std::mem::size_of::<T>();
+        for i in (0..self.len()).step_by(per_page) {
+            let p: *mut T = &mut self[i];
             // SAFETY: `p` points at an element of this buffer, borrowed mutably;
             // volatile so that writing a value back is not optimised away.
             unsafe { std::ptr::write_volatile(p, std::ptr::read_volatile(p)) };
@@ -144,9 +149,9 @@ impl Columns {
     }
 }
 
-impl Deref for Columns {
-    type Target = [f32];
-    fn deref(&self) -> &[f32] {
+impl<T: Element> Deref for Columns<T> {
+    type Target = [T];
+    fn deref(&self) -> &[T] {
         match &self.storage {
             Storage::Heap(v) => v,
             // SAFETY: the mapping holds `len` initialised (zero-filled) f32 and lives as long as self.
@@ -156,8 +161,8 @@ impl Deref for Columns {
     }
 }
 
-impl DerefMut for Columns {
-    fn deref_mut(&mut self) -> &mut [f32] {
+impl<T: Element> DerefMut for Columns<T> {
+    fn deref_mut(&mut self) -> &mut [T] {
         match &mut self.storage {
             Storage::Heap(v) => v,
             // SAFETY: as in `deref`, and `&mut self` makes the access unique.
@@ -167,9 +172,14 @@ impl DerefMut for Columns {
     }
 }
 
-impl std::fmt::Debug for Columns {
+impl<T: Element> std::fmt::Debug for Columns<T> {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "Columns({} f32)", self.len())
+        write!(
+            f,
+            "Columns({} x {} bytes)",
+            self.len(),
+            std::mem::size_of::<T>()
+        )
     }
 }
 
@@ -180,7 +190,7 @@ mod tests {
     #[test]
     fn large_and_small_buffers_start_at_zero_and_hold_what_is_written() {
         for len in [0, 3, 1 << 20, (3 << 20) + 5] {
-            let mut c = Columns::zeroed(len);
+            let mut c = Columns::<f32>::zeroed(len);
             assert_eq!(c.len(), len);
             assert!(c.iter().all(|&v| v == 0.0));
             for (i, v) in c.iter_mut().enumerate() {

@@ -11,6 +11,7 @@
 //! up to rounding (`tests/core/horde_matches_reference.rs`, `tests/core`).
 
 use super::block::Block;
+use super::rounding::WeightStore;
 use super::trace::{Advance, EpochTrace, Plan, Shared, Signals, TraceMethod, TraceRule};
 use crate::error::Result;
 use crate::learn::{Learner, StepSize, Trace};
@@ -67,15 +68,17 @@ impl Group {
         features: usize,
         members: Vec<Member>,
         block_len: usize,
+        store: WeightStore,
     ) -> Self {
         let gtd = key.learner == Learner::Gtd;
+        let half = store == WeightStore::F16;
         let trace = Shared::new(method, gtd, &key.gamma, &key.lambda, features);
         let deferred = trace.epochs().is_some();
         let mut blocks = Vec::new();
         let mut members = members.into_iter().peekable();
         while members.peek().is_some() {
             let chunk: Vec<Member> = members.by_ref().take(block_len).collect();
-            blocks.push(Block::new(chunk, features, gtd, deferred));
+            blocks.push(Block::new(chunk, features, gtd, deferred, half));
         }
         Group {
             key,
@@ -147,6 +150,7 @@ impl Group {
             Shared::Deferred { epochs, .. } => {
                 let (old, open) = epochs.restart(x, add);
                 for block in &mut self.blocks {
+                    block.writes_at(step, true);
                     block.catch_up(&old);
                     block.fold(&open.cols, &open.coef);
                 }
@@ -198,7 +202,7 @@ impl Group {
     pub fn weights(&self, block: usize, slot: usize) -> Vec<f64> {
         let b = &self.blocks[block];
         let mut w: Vec<f64> = (0..self.features)
-            .map(|j| f64::from(b.w[j * b.len + slot]))
+            .map(|j| f64::from(b.weight(j, slot)))
             .collect();
         if let Some(tr) = self.trace.epochs() {
             for (j, w) in w.iter_mut().enumerate() {

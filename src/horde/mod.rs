@@ -17,6 +17,7 @@ mod control;
 mod custom;
 mod group;
 mod gtd;
+mod half;
 mod kernels;
 mod phases;
 mod reference;
@@ -218,7 +219,7 @@ impl Horde {
     /// experiments start here from equally resident weights.
     pub fn make_resident(&mut self) {
         for b in self.groups.iter_mut().flat_map(|g| &mut g.blocks) {
-            b.w.make_resident();
+            b.make_resident();
             if let Some(g) = &mut b.gtd {
                 g.h.make_resident();
             }
@@ -231,8 +232,10 @@ impl Horde {
     /// measuring what a 16-bit store would cost in accuracy, not its speed.
     pub fn emulate_store(&mut self, store: WeightStore) {
         for b in self.groups.iter_mut().flat_map(|g| &mut g.blocks) {
-            let seed = b.ids.first().map_or(0, |&id| id as u64);
-            b.rounder = rounding::Rounder::new(store, seed);
+            if !b.half {
+                let seed = b.ids.first().map_or(0, |&id| id as u64);
+                b.rounder = rounding::Rounder::new(store, seed);
+            }
         }
     }
 

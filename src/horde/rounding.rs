@@ -1,18 +1,19 @@
-//! Half-precision weight stores, emulated to measure their accuracy.
+//! 16-bit weight stores and their stochastic rounding.
 //!
-//! A 16-bit store (bf16 or f16) would halve the bytes a step moves. Whether
-//! it keeps the predictions is a question of numbers, not of speed, so this
-//! module answers it without a second set of kernels: after every write of a
-//! column, its f32 values are rounded to the values the 16-bit store would
-//! hold, stochastically (up with probability equal to the fraction of the
-//! 16-bit spacing below), so that updates smaller than the spacing are kept
-//! on average. Every value held is then exactly a 16-bit value, and the
-//! predictions are those a real 16-bit store with the same rounding would
-//! make. `horde bench --store bf16|f16` measures them against the f32 horde.
+//! A 16-bit store halves the bytes a step moves. Every value written is
+//! rounded to a 16-bit value stochastically (up with probability equal to the
+//! fraction of the 16-bit spacing below), so that updates smaller than the
+//! spacing are kept on average. The f16 store is real ([`super::half`]: the
+//! columns hold f16 bit patterns); both f16 and bf16 can also be *emulated*
+//! on the f32 store ([`Rounder::round`] after every write of a column), which
+//! holds exactly the values a 16-bit store would and so measures its
+//! accuracy. The real f16 store and its emulation use the same random bits
+//! and make the same predictions, bit for bit.
 //!
-//! The random bits come from (the block's seed, a count of the block's
-//! rounding passes, the column, the lane), so they do not depend on the
-//! number of threads.
+//! The random bits come from (the block's seed, the horde's step, the
+//! count of the block's writing passes in it, the column, the lane), so they
+//! depend neither on the number of threads nor on where a run was resumed
+//! from a checkpoint.
 
 use crate::error::{Error, Result};
 
@@ -23,9 +24,9 @@ pub enum WeightStore {
     /// f32, exact (the default).
     #[default]
     F32,
-    /// bfloat16 (8 bits of precision, f32's range), emulated.
+    /// bfloat16 (8 bits of precision, f32's range): emulated only.
     Bf16,
-    /// IEEE half (11 bits of precision, at most 65,504), emulated.
+    /// IEEE half (11 bits of precision, at most 65,504): half the bytes.
     F16,
 }
 
@@ -44,11 +45,15 @@ impl WeightStore {
     }
 }
 
-/// A block's stochastic rounding to its store.
+/// A block's stochastic rounding to its store: the seed, the step and the
+/// count of its writing passes in that step, from which every written
+/// value's random bits come.
 #[derive(Clone, Debug)]
 pub(crate) struct Rounder {
     store: WeightStore,
     seed: u64,
+    /// The step (twice, plus 1 for an episode's start) the passes count in.
+    key: u64,
     passes: u64,
 }
 
@@ -66,20 +71,75 @@ pub(crate) fn bf16_stochastic(x: f32, random: u32) -> f32 {
     f32::from_bits(x.to_bits().wrapping_add(random & 0xFFFF) & 0xFFFF_0000)
 }
 
+/// The largest finite f16.
+pub(crate) const F16_MAX: f32 = 65_504.0;
+/// The smallest normal f16, 2^-14.
+const F16_MIN_NORMAL: f32 = 6.103_515_6e-5;
+/// The f16 spacing below the normal range, 2^-24.
+const F16_TINY: f32 = 5.960_464_5e-8;
+
 /// `x` rounded to an f16 value the same way: 13 low bits dropped in the
-/// normal range, a multiple of 2^-24 below it, infinite beyond 65,504.
+/// normal range; below it a multiple of 2^-24 (|x| / 2^-24 plus a uniform
+/// u in [0, 1), rounded down); infinite beyond 65,504. An f16 value is
+/// returned unchanged. Branch-free, so that a column's loop vectorises.
+#[inline(always)]
 pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
-    const MIN_NORMAL: f32 = 6.103_515_6e-5; // 2^-14
     let a = x.abs();
-    let y = if a >= MIN_NORMAL {
-        f32::from_bits(a.to_bits().wrapping_add(random & 0x1FFF) & !0x1FFF)
-    } else {
-        let units = f64::from(a) * (1u64 << 24) as f64;
-        let up = f64::from(random) / (1u64 << 32) as f64;
-        ((units + up).floor() / (1u64 << 24) as f64) as f32
-    };
-    let y = if y > 65_504.0 { f32::INFINITY } else { y };
+    let normal = f32::from_bits(a.to_bits().wrapping_add(random & 0x1FFF) & !0x1FFF);
+    // Below the normal range in f64, where every step is exact: |x| in units
+    // of 2^-24, plus u in [0, 1), rounded down.
+    let units = f64::from(a) * (1u64 << 24) as f64;
+    let u = f64::from(random >> 8) / (1u64 << 24) as f64;
+    let tiny = ((units + u).floor() / (1u64 << 24) as f64) as f32;
+    let y = if a >= F16_MIN_NORMAL { normal } else { tiny };
+    let y = if y > F16_MAX { f32::INFINITY } else { y };
     y.copysign(x)
+}
+
+/// `x` rounded to the nearest f16 value (ties away from zero in the normal
+/// range): the rounding of writes that are not a step's (a frozen demon's
+/// weights, a checkpoint's).
+pub(crate) fn f16_nearest(x: f32) -> f32 {
+    f16_stochastic(x, 0x8000_1000)
+}
+
+/// The f32 value of f16 bits `h` (finite patterns only; exact).
+#[inline(always)]
+pub(crate) fn f16_to_f32(h: u16) -> f32 {
+    let h = u32::from(h);
+    let magnitude = h & 0x7FFF;
+    let normal = (magnitude << 13) + (112 << 23);
+    let below = (magnitude as f32 * F16_TINY).to_bits();
+    let bits = if magnitude < 0x400 { below } else { normal };
+    f32::from_bits(bits | ((h & 0x8000) << 16))
+}
+
+/// The f16 bits of `x`, which must be an f16 value of magnitude at most
+/// [`F16_MAX`] (what [`f16_stochastic`] returns short of infinity).
+#[inline(always)]
+pub(crate) fn f32_to_f16(x: f32) -> u16 {
+    let b = x.to_bits();
+    let a = b & 0x7FFF_FFFF;
+    let normal = a.wrapping_sub(112 << 23) >> 13;
+    let below = (f32::from_bits(a) * (1u32 << 24) as f32) as u32;
+    let h = if f32::from_bits(a) >= F16_MIN_NORMAL {
+        normal
+    } else {
+        below
+    };
+    (h | ((b >> 16) & 0x8000)) as u16
+}
+
+/// Random bits of lane `i` of a column whose pass and column give `base`
+/// (a 32-bit mix, so that a column's loop vectorises).
+#[inline(always)]
+pub(crate) fn lane_bits(base: u32, i: usize) -> u32 {
+    let mut h = base ^ (i as u32).wrapping_mul(0x9E37_79B9);
+    h ^= h >> 16;
+    h = h.wrapping_mul(0x7FEB_352D);
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x846C_A68B);
+    h ^ (h >> 16)
 }
 
 impl Rounder {
@@ -88,27 +148,53 @@ impl Rounder {
         (store != WeightStore::F32).then_some(Rounder {
             store,
             seed: splitmix(seed),
+            key: u64::MAX,
             passes: 0,
         })
     }
 
-    /// Rounds columns `cols` of `w` (feature-major, `len` lanes) to the store.
-    pub fn round(&mut self, w: &mut [f32], len: usize, cols: &[u32]) {
+    /// Counts the next passes in horde step `step` (an episode's start at it if `start`).
+    pub fn at(&mut self, step: u64, start: bool) {
+        let key = step.wrapping_mul(2) | u64::from(start);
+        if key != self.key {
+            self.key = key;
+            self.passes = 0;
+        }
+    }
+
+    /// The next writing pass: every column it writes takes its random bits
+    /// from [`column_base`] of this.
+    pub fn next_pass(&mut self) -> u64 {
         self.passes += 1;
-        let pass = splitmix(self.seed ^ self.passes);
+        splitmix(self.seed ^ splitmix(self.key) ^ self.passes)
+    }
+
+    /// Rounds columns `cols` of `w` (feature-major, `len` lanes) to the store,
+    /// as one writing pass (the emulation).
+    pub fn round(&mut self, w: &mut [f32], len: usize, cols: &[u32]) {
+        let pass = self.next_pass();
         for &j in cols {
-            let base = splitmix(pass ^ u64::from(j));
+            let base = column_base(pass, j);
             let col = &mut w[j as usize * len..][..len];
-            for (i, x) in col.iter_mut().enumerate() {
-                let r = splitmix(base.wrapping_add(i as u64)) as u32;
-                *x = match self.store {
-                    WeightStore::Bf16 => bf16_stochastic(*x, r),
-                    WeightStore::F16 => f16_stochastic(*x, r),
-                    WeightStore::F32 => *x,
-                };
+            match self.store {
+                WeightStore::Bf16 => col
+                    .iter_mut()
+                    .enumerate()
+                    .for_each(|(i, x)| *x = bf16_stochastic(*x, lane_bits(base, i))),
+                WeightStore::F16 => col
+                    .iter_mut()
+                    .enumerate()
+                    .for_each(|(i, x)| *x = f16_stochastic(*x, lane_bits(base, i))),
+                WeightStore::F32 => {}
             }
         }
     }
+}
+
+/// The random base of column `j` in writing pass `pass`.
+#[inline(always)]
+pub(crate) fn column_base(pass: u64, j: u32) -> u32 {
+    splitmix(pass ^ u64::from(j)) as u32
 }
 
 #[cfg(test)]
@@ -166,8 +252,40 @@ mod tests {
             sum += y;
         }
         assert!((sum / f64::from(n) - 1e-7).abs() < 2e-9);
+        // A value on the grid stays, whatever the bits (a frozen demon's weights).
+        for h in [1u16, 0x3FF, 0x400, 0x3C00, 0x7BFF, 0x8001] {
+            let x = f16_to_f32(h);
+            for k in 0..1000u64 {
+                assert_eq!(f16_stochastic(x, splitmix(k) as u32), x, "{h:#x}");
+            }
+        }
         assert_eq!(f16_stochastic(70_000.0, 0), f32::INFINITY);
         assert_eq!(f16_stochastic(-70_000.0, 0), f32::NEG_INFINITY);
+    }
+
+    #[test]
+    fn f16_bits_convert_exactly_both_ways() {
+        // Every finite f16 pattern: to f32 and back is the identity, and the
+        // f32 is the pattern's value (checked against the definition).
+        for h in 0..=u16::MAX {
+            let magnitude = h & 0x7FFF;
+            if magnitude >= 0x7C00 {
+                continue; // infinities and NaNs are never stored
+            }
+            let (e, m) = (i32::from(magnitude >> 10), f64::from(magnitude & 0x3FF));
+            let value = if e == 0 {
+                m * 2f64.powi(-24)
+            } else {
+                (1.0 + m / 1024.0) * 2f64.powi(e - 15)
+            };
+            let value = if h & 0x8000 != 0 { -value } else { value };
+            let x = f16_to_f32(h);
+            assert_eq!(f64::from(x), value, "{h:#x}");
+            if magnitude != 0 {
+                assert_eq!(f32_to_f16(x), h, "{h:#x}");
+            }
+        }
+        assert_eq!(f32_to_f16(0.0), 0);
     }
 
     #[test]

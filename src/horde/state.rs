@@ -176,7 +176,7 @@ impl Group {
     /// Writes every block's W (or U) and H, raw, after the group's state.
     pub fn write_weights(&self, w: &mut Writer) -> Result<()> {
         for b in &self.blocks {
-            w.put_floats(&b.w)?;
+            w.put_floats(&b.stored_weights())?;
             w.put_floats(b.gtd.as_ref().map_or(&[], |g| &g.h))?;
         }
         Ok(())
@@ -185,7 +185,20 @@ impl Group {
     /// Skips what [`write_weights`](Self::write_weights) wrote, checking every array's length.
     pub fn skip_weights(&self, r: &mut Reader) -> Result<()> {
         for b in &self.blocks {
-            r.skip_floats(b.w.len())?;
+            if b.half {
+                // The f16 store takes only weights in its range: checked here,
+                // before anything changes.
+                let mut values = vec![0.0f32; b.stored_len()];
+                r.read_floats(&mut values)?;
+                if let Some(v) = values.iter().find(|v| !(v.abs() <= 65_504.0)) {
+                    return Err(crate::error::Error::invalid(
+                        "checkpoint",
+                        format!("the weight {v} does not fit the f16 store (at most 65504)"),
+                    ));
+                }
+            } else {
+                r.skip_floats(b.stored_len())?;
+            }
             r.skip_floats(b.gtd.as_ref().map_or(0, |g| g.h.len()))?;
         }
         Ok(())
@@ -194,7 +207,13 @@ impl Group {
     /// Reads what [`write_weights`](Self::write_weights) wrote straight into the blocks.
     pub fn read_weights(&mut self, r: &mut Reader) -> Result<()> {
         for b in &mut self.blocks {
-            r.read_floats(&mut b.w)?;
+            if b.half {
+                let mut values = vec![0.0f32; b.stored_len()];
+                r.read_floats(&mut values)?;
+                b.set_stored_weights(&values)?;
+            } else {
+                r.read_floats(&mut b.w)?;
+            }
             match &mut b.gtd {
                 Some(g) => r.read_floats(&mut g.h)?,
                 None => r.read_floats(&mut [])?,

@@ -59,6 +59,47 @@ fn resuming_from_a_checkpoint_continues_bit_identically() {
 }
 
 #[test]
+fn an_f16_horde_resumes_bit_identically_and_its_rounding_does_not_restart() {
+    use horde::horde::WeightStore;
+    let half = || {
+        let mut b = Horde::builder(workload::tile_coder())
+            .threads(2)
+            .weight_store(WeightStore::F16);
+        for s in workload::demons(600, 2) {
+            b.add(s).unwrap();
+        }
+        b.build().unwrap()
+    };
+    let path = dir("resume-f16").join("horde.ckpt");
+    let mut sensors = Sensors::new(4);
+    let obs: Vec<Vec<f64>> = (0..400).map(|_| sensors.step().to_vec()).collect();
+    let mut straight = half();
+    straight.start(&obs[0]).unwrap();
+    for (t, o) in obs.iter().enumerate().skip(1) {
+        straight.step(o, t % 150 == 149).unwrap();
+        if t == 200 {
+            straight.save_checkpoint(&path).unwrap();
+        }
+    }
+    let mut resumed = half();
+    resumed.load_checkpoint(&path).unwrap();
+    for (t, o) in obs.iter().enumerate().skip(201) {
+        resumed.step(o, t % 150 == 149).unwrap();
+    }
+    assert!(
+        bits(&straight) == bits(&resumed),
+        "the resumed f16 run diverged"
+    );
+    // The f16 run is not the f32 run: the store rounds.
+    let mut exact = nexting(600);
+    exact.start(&obs[0]).unwrap();
+    for (t, o) in obs.iter().enumerate().skip(1) {
+        exact.step(o, t % 150 == 149).unwrap();
+    }
+    assert!(bits(&exact) != bits(&straight));
+}
+
+#[test]
 fn damaged_or_foreign_checkpoints_are_refused_and_leave_the_horde_untouched() {
     let d = dir("damaged");
     let good = d.join("good.ckpt");

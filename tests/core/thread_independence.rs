@@ -76,6 +76,76 @@ fn an_emulated_half_store_rounds_alike_on_one_and_two_threads_and_holds_only_its
     }
 }
 
+/// Predictions and every weight of a horde of the nexting demons (and a true
+/// online group), its weights held in `store` or emulated in f32.
+fn run_half(threads: usize, method: TraceMethod, real: bool) -> (Vec<u64>, Vec<u64>) {
+    use horde::learn::Learner;
+    let mut specs = workload::demons(600, 3);
+    for s in specs.iter_mut().skip(500) {
+        s.answer.learner = Learner::TrueOnline;
+    }
+    let store = if real {
+        WeightStore::F16
+    } else {
+        WeightStore::F32
+    };
+    let mut b = Horde::builder(workload::tile_coder())
+        .threads(threads)
+        .trace_method(method)
+        .weight_store(store)
+        .block_demons(64);
+    for s in &specs {
+        b.add(s.clone()).unwrap();
+    }
+    let mut h = b.build().unwrap();
+    if !real {
+        h.emulate_store(WeightStore::F16);
+    }
+    let mut sensors = Sensors::new(9);
+    h.start(sensors.values()).unwrap();
+    for t in 0..400 {
+        h.step(sensors.step(), t % 131 == 130).unwrap();
+    }
+    let predictions = h.predictions().iter().map(|v| v.to_bits()).collect();
+    let weights = (0..specs.len())
+        .flat_map(|i| h.weights(h.id(i).unwrap()).unwrap())
+        .map(f64::to_bits)
+        .collect();
+    (predictions, weights)
+}
+
+#[test]
+fn the_f16_store_computes_what_its_emulation_on_f32_computes_bit_for_bit() {
+    // The real store's kernels widen, compute and round in their own code;
+    // the emulation runs the f32 kernels and rounds afterwards.
+    for method in [
+        TraceMethod::default(),
+        TraceMethod::Direct { threshold: 0.0 },
+    ] {
+        let real = run_half(1, method, true);
+        assert!(real.1.iter().any(|&w| f64::from_bits(w) != 0.0));
+        assert!(
+            real == run_half(1, method, false),
+            "{method:?}: real and emulated differ"
+        );
+        assert!(
+            real == run_half(2, method, true),
+            "{method:?}: 1 and 2 threads differ"
+        );
+    }
+}
+
+#[test]
+fn bf16_is_refused_as_a_store_of_its_own() {
+    let mut b = Horde::builder(workload::tile_coder()).weight_store(WeightStore::Bf16);
+    b.add(workload::demons(1, 1).remove(0)).unwrap();
+    let Err(e) = b.build() else {
+        panic!("a bf16 store was built");
+    };
+    let e = e.to_string();
+    assert!(e.contains("bf16") && e.contains("emulated"), "{e}");
+}
+
 #[test]
 fn a_timed_step_computes_what_a_step_computes_and_its_parts_add_up() {
     use horde::horde::StepPhases;

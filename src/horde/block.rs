@@ -14,7 +14,9 @@ pub(crate) use super::group::Member;
 use super::gtd::Gtd;
 use super::half;
 use super::kernels;
-use super::rounding::{F16_MAX, Rounder, WeightStore, f16_nearest, f16_to_f32, f32_to_f16};
+use super::rounding::{
+    F16_MAX, Rounder, WeightStore, f16_nearest, f16_storable, f16_to_f32, f32_to_f16,
+};
 use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
@@ -239,7 +241,7 @@ impl Block {
             self.w.copy_from_slice(values);
             return Ok(());
         }
-        if let Some(v) = values.iter().find(|v| !(v.abs() <= F16_MAX)) {
+        if let Some(v) = values.iter().find(|&&v| !f16_storable(v)) {
             return Err(crate::error::Error::invalid(
                 "checkpoint",
                 format!("the weight {v} does not fit the f16 store (at most 65504)"),

@@ -283,6 +283,7 @@ pub(crate) fn block_len(features: usize, max_active: usize) -> usize {
 /// Sorts `specs` (the demons `ids`, in order) into groups of demons whose
 /// traces are identical, with weights over `features` columns in blocks of
 /// `block_len`; records each demon's slot and name.
+#[allow(clippy::too_many_arguments)]
 fn group(
     specs: Vec<DemonSpec>,
     ids: impl Iterator<Item = usize>,

@@ -12,7 +12,9 @@
 //! [`super::kernels`], at the store's own limit); f16 writes are always
 //! checked.
 
-use super::rounding::{F16_MAX, column_base, f16_stochastic, f16_to_f32, f32_to_f16, lane_bits};
+use super::rounding::{
+    column_base, f16_stochastic, f16_storable, f16_to_f32, f32_to_f16, lane_bits,
+};
 
 /// Adds columns in f32 partial sums of this many, then into f64 (as the f32 kernels).
 const CHUNK: usize = 16;
@@ -30,7 +32,7 @@ fn update_column<T>(
     let mut kept = 0u32;
     for (i, (h, x)) in col.iter_mut().zip(lanes.clone()).enumerate() {
         let v = f16_stochastic(new(f16_to_f32(*h), x), lane_bits(base, i));
-        let ok = v.abs() <= F16_MAX;
+        let ok = f16_storable(v);
         *h = if ok { f32_to_f16(v) } else { *h };
         kept |= u32::from(!ok);
     }
@@ -50,7 +52,7 @@ fn mark<T>(
 ) {
     for (i, ((&h, x), b)) in col.iter().zip(lanes).zip(bad.iter_mut()).enumerate() {
         let v = f16_stochastic(new(f16_to_f32(h), x), lane_bits(base, i));
-        if !(v.abs() <= F16_MAX) {
+        if !f16_storable(v) {
             *b = 1;
         }
     }

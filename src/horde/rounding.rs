@@ -80,17 +80,19 @@ const F16_TINY: f32 = 5.960_464_5e-8;
 
 /// `x` rounded to an f16 value the same way: 13 low bits dropped in the
 /// normal range; below it a multiple of 2^-24 (|x| / 2^-24 plus a uniform
-/// u in [0, 1), rounded down); infinite beyond 65,504. An f16 value is
+/// u in [0, 1) of 16 bits, rounded down); infinite beyond 65,504. An f16 value is
 /// returned unchanged. Branch-free, so that a column's loop vectorises.
 #[inline(always)]
 pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
     let a = x.abs();
     let normal = f32::from_bits(a.to_bits().wrapping_add(random & 0x1FFF) & !0x1FFF);
-    // Below the normal range in f64, where every step is exact: |x| in units
-    // of 2^-24, plus u in [0, 1), rounded down.
-    let units = f64::from(a) * (1u64 << 24) as f64;
-    let u = f64::from(random >> 8) / (1u64 << 24) as f64;
-    let tiny = ((units + u).floor() / (1u64 << 24) as f64) as f32;
+    // Below the normal range in fixed point: |x| in units of 2^-24 with 16
+    // bits of fraction (exact to 2^-16 of a unit), plus 16 random bits, the
+    // fraction dropped. In 32-bit integers and signed conversions, which
+    // have vector instructions.
+    let fixed = below_normal_fixed(a, 1u64 << 40);
+    let units = (fixed + (random & 0xFFFF) as i32) >> 16;
+    let tiny = units as f32 * F16_TINY;
     let y = if a >= F16_MIN_NORMAL { normal } else { tiny };
     let y = if y > F16_MAX { f32::INFINITY } else { y };
     y.copysign(x)
@@ -103,13 +105,24 @@ pub(crate) fn f16_nearest(x: f32) -> f32 {
     f16_stochastic(x, 0x8000_1000)
 }
 
+/// `a` (at least 0) times `scale`, as an integer, for `a` below the normal f16
+/// range (larger `a` gives the value at 2^-14): a conversion without
+/// saturation checks, so that it vectorises.
+#[inline(always)]
+fn below_normal_fixed(a: f32, scale: u64) -> i32 {
+    let v = a.min(F16_MIN_NORMAL) * scale as f32;
+    // SAFETY: 0 <= v <= 2^-14 * 2^40 = 2^26 (min() of a NaN is the bound), an
+    // integer-representable finite value.
+    unsafe { v.to_int_unchecked::<i32>() }
+}
+
 /// The f32 value of f16 bits `h` (finite patterns only; exact).
 #[inline(always)]
 pub(crate) fn f16_to_f32(h: u16) -> f32 {
     let h = u32::from(h);
     let magnitude = h & 0x7FFF;
     let normal = (magnitude << 13) + (112 << 23);
-    let below = (magnitude as f32 * F16_TINY).to_bits();
+    let below = ((magnitude as i32) as f32 * F16_TINY).to_bits();
     let bits = if magnitude < 0x400 { below } else { normal };
     f32::from_bits(bits | ((h & 0x8000) << 16))
 }
@@ -121,7 +134,7 @@ pub(crate) fn f32_to_f16(x: f32) -> u16 {
     let b = x.to_bits();
     let a = b & 0x7FFF_FFFF;
     let normal = a.wrapping_sub(112 << 23) >> 13;
-    let below = (f32::from_bits(a) * (1u32 << 24) as f32) as u32;
+    let below = below_normal_fixed(f32::from_bits(a), 1 << 24) as u32;
     let h = if f32::from_bits(a) >= F16_MIN_NORMAL {
         normal
     } else {
@@ -130,16 +143,22 @@ pub(crate) fn f32_to_f16(x: f32) -> u16 {
     (h | ((b >> 16) & 0x8000)) as u16
 }
 
-/// Random bits of lane `i` of a column whose pass and column give `base`
-/// (a 32-bit mix, so that a column's loop vectorises).
+/// Random bits of lane `i` of a column whose pass and column give `base`:
+/// one multiply and two shifts of a 32-bit mix (the column's base is a full
+/// 64-bit mix), cheap enough that a column's loop stays near memory speed.
 #[inline(always)]
 pub(crate) fn lane_bits(base: u32, i: usize) -> u32 {
     let mut h = base ^ (i as u32).wrapping_mul(0x9E37_79B9);
-    h ^= h >> 16;
-    h = h.wrapping_mul(0x7FEB_352D);
     h ^= h >> 15;
     h = h.wrapping_mul(0x846C_A68B);
     h ^ (h >> 16)
+}
+
+/// Whether `v` may be stored in f16: finite and at most 65,504 (an integer
+/// compare of the magnitude's bits, which vectorises; NaN's lie above).
+#[inline(always)]
+pub(crate) fn f16_storable(v: f32) -> bool {
+    v.to_bits() & 0x7FFF_FFFF <= F16_MAX.to_bits()
 }
 
 impl Rounder {

@@ -12,6 +12,7 @@
 //! [`super::kernels`], at the store's own limit); f16 writes are always
 //! checked.
 
+use super::kernels::dispatch;
 use super::rounding::{
     column_base, f16_stochastic, f16_storable, f16_to_f32, f32_to_f16, lane_bits,
 };
@@ -150,29 +151,6 @@ fn fold_rows_impl(
             (f64::from(c) + aj * v) as f32
         });
     }
-}
-
-macro_rules! dispatch {
-    ($(#[$doc:meta])* $name:ident => $impl_:ident ($($arg:ident : $ty:ty),*)) => {
-        $(#[$doc])*
-        #[inline]
-        #[allow(clippy::too_many_arguments)]
-        pub(crate) fn $name($($arg: $ty),*) {
-            #[cfg(target_arch = "x86_64")]
-            {
-                #[target_feature(enable = "avx2")]
-                #[allow(clippy::too_many_arguments)]
-                unsafe fn fast($($arg: $ty),*) {
-                    $impl_($($arg),*)
-                }
-                if std::arch::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU supports AVX2, checked just above.
-                    return unsafe { fast($($arg),*) };
-                }
-            }
-            $impl_($($arg),*)
-        }
-    };
 }
 
 dispatch!(

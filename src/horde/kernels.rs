@@ -231,14 +231,18 @@ fn fold_rows_impl(
     }
 }
 
+/// A kernel `$name` calling `$impl_`, compiled for the baseline and, on
+/// x86-64, for AVX2, chosen at run time (also used by [`super::half`]).
 macro_rules! dispatch {
     ($(#[$doc:meta])* $name:ident => $impl_:ident ($($arg:ident : $ty:ty),*)) => {
         $(#[$doc])*
         #[inline]
+        #[allow(clippy::too_many_arguments)]
         pub(crate) fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
                 #[target_feature(enable = "avx2")]
+                #[allow(clippy::too_many_arguments)]
                 unsafe fn fast($($arg: $ty),*) {
                     $impl_($($arg),*)
                 }
@@ -251,6 +255,8 @@ macro_rules! dispatch {
         }
     };
 }
+
+pub(crate) use dispatch;
 
 dispatch!(
     /// acc = sum over j in x of column j (f32 partial sums of 16 columns, then f64).

@@ -15,7 +15,7 @@ use super::gtd::Gtd;
 use super::half;
 use super::kernels;
 use super::rounding::{
-    F16_MAX, Rounder, WeightStore, f16_nearest, f16_storable, f16_to_f32, f32_to_f16,
+    F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
 use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
 use crate::learn::{Learner, StepSize};
@@ -186,12 +186,18 @@ impl Block {
             block.terminal.push(m.terminal);
         }
         if half {
-            let seed = block.ids.first().map_or(0, |&id| id as u64);
-            block.rounder = Rounder::new(WeightStore::F16, seed);
+            block.round_to(WeightStore::F16);
             // Every f16 write is checked: the bound never spares one.
             block.w_max = f64::INFINITY;
         }
         block
+    }
+
+    /// Rounds every write from now on to `store` (none for f32), seeded by
+    /// the block's first demon.
+    pub(crate) fn round_to(&mut self, store: WeightStore) {
+        let seed = self.ids.first().map_or(0, |&id| id as u64);
+        self.rounder = Rounder::new(store, seed);
     }
 
     /// The writes that follow belong to horde step `step` (an episode's start if `start`).
@@ -241,12 +247,7 @@ impl Block {
             self.w.copy_from_slice(values);
             return Ok(());
         }
-        if let Some(v) = values.iter().find(|&&v| !f16_storable(v)) {
-            return Err(crate::error::Error::invalid(
-                "checkpoint",
-                format!("the weight {v} does not fit the f16 store (at most 65504)"),
-            ));
-        }
+        check_f16_range(values)?;
         for (h, &v) in self.w16.iter_mut().zip(values) {
             *h = f32_to_f16(f16_nearest(v));
         }

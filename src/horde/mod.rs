@@ -233,8 +233,7 @@ impl Horde {
     pub fn emulate_store(&mut self, store: WeightStore) {
         for b in self.groups.iter_mut().flat_map(|g| &mut g.blocks) {
             if !b.half {
-                let seed = b.ids.first().map_or(0, |&id| id as u64);
-                b.rounder = rounding::Rounder::new(store, seed);
+                b.round_to(store);
             }
         }
     }

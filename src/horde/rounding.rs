@@ -154,6 +154,18 @@ pub(crate) fn lane_bits(base: u32, i: usize) -> u32 {
     h ^ (h >> 16)
 }
 
+/// Refuses `values` if any lies beyond the f16 store's range (a checkpoint's
+/// weights, checked before any is taken).
+pub(crate) fn check_f16_range(values: &[f32]) -> crate::error::Result<()> {
+    match values.iter().find(|&&v| !f16_storable(v)) {
+        Some(v) => Err(Error::invalid(
+            "checkpoint",
+            format!("the weight {v} does not fit the f16 store (at most 65504)"),
+        )),
+        None => Ok(()),
+    }
+}
+
 /// Whether `v` may be stored in f16: finite and at most 65,504 (an integer
 /// compare of the magnitude's bits, which vectorises; NaN's lie above).
 #[inline(always)]

@@ -190,12 +190,7 @@ impl Group {
                 // before anything changes.
                 let mut values = vec![0.0f32; b.stored_len()];
                 r.read_floats(&mut values)?;
-                if let Some(v) = values.iter().find(|&&v| !super::rounding::f16_storable(v)) {
-                    return Err(crate::error::Error::invalid(
-                        "checkpoint",
-                        format!("the weight {v} does not fit the f16 store (at most 65504)"),
-                    ));
-                }
+                super::rounding::check_f16_range(&values)?;
             } else {
                 r.skip_floats(b.stored_len())?;
             }

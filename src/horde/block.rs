@@ -58,6 +58,8 @@ pub(crate) struct Block {
     pub b32: Vec<f32>,
     /// Lanes a kernel could not store a weight for this step (see `kernels`).
     pub bad: Vec<u32>,
+    /// A column widened to f32 while the f16 kernels write it (f16 store only).
+    pub wide: Vec<f32>,
     /// A bound on the magnitude of every stored weight (W or U, and H): a
     /// write is checked only when its changes could carry one past the limit.
     pub w_max: f64,
@@ -169,6 +171,7 @@ impl Block {
             a32: vec![0.0; len],
             b32: vec![0.0; len],
             bad: vec![0; len],
+            wide: vec![0.0; if half { len } else { 0 }],
             w_max: 0.0,
             r_max: 0.0,
             froze: false,
@@ -411,6 +414,7 @@ impl Block {
                 &self.s,
                 pass,
                 &mut self.bad,
+                &mut self.wide,
             );
         } else {
             let change = max_abs(a) * max_abs(&self.s);
@@ -441,6 +445,7 @@ impl Block {
                 &self.r,
                 pass,
                 &mut self.bad,
+                &mut self.wide,
             );
         } else if !f.cols.is_empty() {
             let change = f.coef_max * self.r_max;
@@ -592,6 +597,7 @@ impl Block {
                 &self.a32,
                 pass,
                 &mut self.bad,
+                &mut self.wide,
             );
         } else {
             half::axpy2(
@@ -602,6 +608,7 @@ impl Block {
                 (&plan.b, &self.b32),
                 pass,
                 &mut self.bad,
+                &mut self.wide,
             );
         }
         if plan.fold {
@@ -614,6 +621,7 @@ impl Block {
                 &self.s,
                 pass,
                 &mut self.bad,
+                &mut self.wide,
             );
         }
     }

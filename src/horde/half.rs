@@ -11,8 +11,13 @@
 //! marked in `bad`, which the block then freezes (the containment rule of
 //! [`super::kernels`], at the store's own limit); f16 writes are always
 //! checked.
+//!
+//! Where the CPU has F16C, the conversions are its instructions (8 lanes
+//! each, exact both ways), and the kernels are compiled for AVX-512 where it
+//! is there too, else AVX2; elsewhere they convert with integer arithmetic.
+//! Every path gives the same bits (the tests below).
 
-use super::kernels::dispatch;
+use super::kernels::{AHEAD, dispatch, prefetch_column};
 use super::rounding::{
     column_base, f16_stochastic, f16_storable, f16_to_f32, f32_to_f16, lane_bits,
 };
@@ -22,23 +27,89 @@ const CHUNK: usize = 16;
 
 /// Writes `new(w, lane)`, rounded to f16 with the bits of `base`, over every
 /// weight w of a column; marks in `bad` the lanes whose value is not storable.
+/// With `F16C`, the column is widened into `wide` and narrowed back by the
+/// conversion instructions (exact both ways: every value stored is already
+/// an f16 value), the arithmetic between them the same.
 #[inline(always)]
-fn update_column<T>(
+fn update_column<const F16C: bool, T>(
     col: &mut [u16],
     lanes: impl Iterator<Item = T> + Clone,
     base: u32,
     bad: &mut [u32],
+    wide: &mut [f32],
     new: impl Fn(f32, T) -> f32,
 ) {
     let mut kept = 0u32;
-    for (i, (h, x)) in col.iter_mut().zip(lanes.clone()).enumerate() {
-        let v = f16_stochastic(new(f16_to_f32(*h), x), lane_bits(base, i));
-        let ok = f16_storable(v);
-        *h = if ok { f32_to_f16(v) } else { *h };
-        kept |= u32::from(!ok);
+    if F16C {
+        let wide = &mut wide[..col.len()];
+        widen(col, wide);
+        for (i, (c, x)) in wide.iter_mut().zip(lanes.clone()).enumerate() {
+            let v = f16_stochastic(new(*c, x), lane_bits(base, i));
+            let ok = f16_storable(v);
+            *c = if ok { v } else { *c };
+            kept |= u32::from(!ok);
+        }
+        narrow(wide, col);
+    } else {
+        for (i, (h, x)) in col.iter_mut().zip(lanes.clone()).enumerate() {
+            let v = f16_stochastic(new(f16_to_f32(*h), x), lane_bits(base, i));
+            let ok = f16_storable(v);
+            *h = if ok { f32_to_f16(v) } else { *h };
+            kept |= u32::from(!ok);
+        }
     }
     if kept != 0 {
         mark(col, lanes, base, bad, new);
+    }
+}
+
+/// `wide` = the f32 values of f16 bits `h` (F16C; exact).
+#[inline(always)]
+fn widen(h: &[u16], wide: &mut [f32]) {
+    let n = h.len().min(wide.len());
+    let whole = if cfg!(target_arch = "x86_64") {
+        n / 8 * 8
+    } else {
+        0
+    };
+    #[cfg(target_arch = "x86_64")]
+    for k in (0..whole).step_by(8) {
+        use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm256_cvtph_ps, _mm256_storeu_ps};
+        // SAFETY: k + 8 <= n, within both slices; the kernels that call this
+        // run only where the CPU has F16C (checked by their dispatch).
+        unsafe {
+            let v = _mm256_cvtph_ps(_mm_loadu_si128(h.as_ptr().add(k).cast::<__m128i>()));
+            _mm256_storeu_ps(wide.as_mut_ptr().add(k), v);
+        }
+    }
+    for k in whole..n {
+        wide[k] = f16_to_f32(h[k]);
+    }
+}
+
+/// `h` = the f16 bits of `wide`, every one an f16 value (F16C; exact).
+#[inline(always)]
+fn narrow(wide: &[f32], h: &mut [u16]) {
+    let n = h.len().min(wide.len());
+    let whole = if cfg!(target_arch = "x86_64") {
+        n / 8 * 8
+    } else {
+        0
+    };
+    #[cfg(target_arch = "x86_64")]
+    for k in (0..whole).step_by(8) {
+        use std::arch::x86_64::{
+            __m128i, _MM_FROUND_TO_NEAREST_INT, _mm_storeu_si128, _mm256_cvtps_ph, _mm256_loadu_ps,
+        };
+        // SAFETY: as in `widen`.
+        unsafe {
+            let v =
+                _mm256_cvtps_ph::<_MM_FROUND_TO_NEAREST_INT>(_mm256_loadu_ps(wide.as_ptr().add(k)));
+            _mm_storeu_si128(h.as_mut_ptr().add(k).cast::<__m128i>(), v);
+        }
+    }
+    for k in whole..n {
+        h[k] = f32_to_f16(wide[k]);
     }
 }
 
@@ -59,16 +130,50 @@ fn mark<T>(
     }
 }
 
+/// `tmp` += the f32 values of f16 bits `h`, lane by lane (F16C for whole
+/// vectors of 8).
 #[inline(always)]
-fn sum_columns_impl(w: &[u16], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32]) {
+fn add_widened<const F16C: bool>(tmp: &mut [f32], h: &[u16]) {
+    let n = h.len().min(tmp.len());
+    let whole = if F16C && cfg!(target_arch = "x86_64") {
+        n / 8 * 8
+    } else {
+        0
+    };
+    #[cfg(target_arch = "x86_64")]
+    for k in (0..whole).step_by(8) {
+        use std::arch::x86_64::{
+            __m128i, _mm_loadu_si128, _mm256_add_ps, _mm256_cvtph_ps, _mm256_loadu_ps,
+            _mm256_storeu_ps,
+        };
+        // SAFETY: as in `widen`.
+        unsafe {
+            let t = tmp.as_mut_ptr().add(k);
+            let v = _mm256_cvtph_ps(_mm_loadu_si128(h.as_ptr().add(k).cast::<__m128i>()));
+            _mm256_storeu_ps(t, _mm256_add_ps(_mm256_loadu_ps(t), v));
+        }
+    }
+    for (t, &v) in tmp[whole..n].iter_mut().zip(&h[whole..n]) {
+        *t += f16_to_f32(v);
+    }
+}
+
+#[inline(always)]
+fn sum_columns_impl<const F16C: bool>(
+    w: &[u16],
+    len: usize,
+    x: &[u32],
+    acc: &mut [f64],
+    tmp: &mut [f32],
+) {
     acc.iter_mut().for_each(|a| *a = 0.0);
-    for chunk in x.chunks(CHUNK) {
+    for (c, chunk) in x.chunks(CHUNK).enumerate() {
         tmp.iter_mut().for_each(|t| *t = 0.0);
-        for &j in chunk {
-            let col = &w[j as usize * len..][..len];
-            for (t, &h) in tmp.iter_mut().zip(col) {
-                *t += f16_to_f32(h);
+        for (k, &j) in chunk.iter().enumerate() {
+            if let Some(&next) = x.get(c * CHUNK + k + AHEAD) {
+                prefetch_column(w, len, next);
             }
+            add_widened::<F16C>(tmp, &w[j as usize * len..][..len]);
         }
         for (a, &t) in acc.iter_mut().zip(tmp.iter()) {
             *a += f64::from(t);
@@ -76,8 +181,9 @@ fn sum_columns_impl(w: &[u16], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn axpy_impl(
+fn axpy_impl<const F16C: bool>(
     w: &mut [u16],
     len: usize,
     cols: &[u32],
@@ -85,10 +191,11 @@ fn axpy_impl(
     va: &[f32],
     pass: u64,
     bad: &mut [u32],
+    wide: &mut [f32],
 ) {
     for (&j, &aj) in cols.iter().zip(a) {
         let col = &mut w[j as usize * len..][..len];
-        update_column(col, va.iter(), column_base(pass, j), bad, |c, &v| {
+        update_column::<F16C, _>(col, va.iter(), column_base(pass, j), bad, wide, |c, &v| {
             c + aj * v
         });
     }
@@ -96,7 +203,7 @@ fn axpy_impl(
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn axpy2_impl(
+fn axpy2_impl<const F16C: bool>(
     w: &mut [u16],
     len: usize,
     cols: &[u32],
@@ -104,18 +211,25 @@ fn axpy2_impl(
     (b, vb): (&[f32], &[f32]),
     pass: u64,
     bad: &mut [u32],
+    wide: &mut [f32],
 ) {
     for ((&j, &aj), &bj) in cols.iter().zip(a).zip(b) {
         let col = &mut w[j as usize * len..][..len];
         let lanes = va.iter().zip(vb);
-        update_column(col, lanes, column_base(pass, j), bad, |c, (&x, &y)| {
-            c + aj * x + bj * y
-        });
+        update_column::<F16C, _>(
+            col,
+            lanes,
+            column_base(pass, j),
+            bad,
+            wide,
+            |c, (&x, &y)| c + aj * x + bj * y,
+        );
     }
 }
 
+#[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn fold_impl(
+fn fold_impl<const F16C: bool>(
     w: &mut [u16],
     len: usize,
     cols: &[u32],
@@ -123,10 +237,14 @@ fn fold_impl(
     s: &[f64],
     pass: u64,
     bad: &mut [u32],
+    wide: &mut [f32],
 ) {
-    for (&j, &aj) in cols.iter().zip(a) {
+    for (k, (&j, &aj)) in cols.iter().zip(a).enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
         let col = &mut w[j as usize * len..][..len];
-        update_column(col, s.iter(), column_base(pass, j), bad, |c, &v| {
+        update_column::<F16C, _>(col, s.iter(), column_base(pass, j), bad, wide, |c, &v| {
             (f64::from(c) + aj * v) as f32
         });
     }
@@ -134,7 +252,7 @@ fn fold_impl(
 
 #[allow(clippy::too_many_arguments)]
 #[inline(always)]
-fn fold_rows_impl(
+fn fold_rows_impl<const F16C: bool>(
     w: &mut [u16],
     len: usize,
     cols: &[u32],
@@ -143,33 +261,183 @@ fn fold_rows_impl(
     r: &[f64],
     pass: u64,
     bad: &mut [u32],
+    wide: &mut [f32],
 ) {
-    for ((&j, &aj), &row) in cols.iter().zip(a).zip(rows) {
+    for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
         let col = &mut w[j as usize * len..][..len];
         let r = &r[row as usize * len..][..len];
-        update_column(col, r.iter(), column_base(pass, j), bad, |c, &v| {
+        update_column::<F16C, _>(col, r.iter(), column_base(pass, j), bad, wide, |c, &v| {
             (f64::from(c) + aj * v) as f32
         });
     }
 }
 
-dispatch!(
+dispatch!(f16c:
     /// acc = sum over j in x of column j (f32 partial sums of 16 columns, then f64).
     sum_columns => sum_columns_impl(w: &[u16], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32])
 );
-dispatch!(
+dispatch!(f16c:
     /// Column cols[k] += a[k] * va, rounded to f16 in writing pass `pass`.
-    axpy => axpy_impl(w: &mut [u16], len: usize, cols: &[u32], a: &[f32], va: &[f32], pass: u64, bad: &mut [u32])
+    axpy => axpy_impl(w: &mut [u16], len: usize, cols: &[u32], a: &[f32], va: &[f32], pass: u64, bad: &mut [u32], wide: &mut [f32])
 );
-dispatch!(
+dispatch!(f16c:
     /// Column cols[k] += a[k] * va + b[k] * vb, rounded to f16.
-    axpy2 => axpy2_impl(w: &mut [u16], len: usize, cols: &[u32], a: (&[f32], &[f32]), b: (&[f32], &[f32]), pass: u64, bad: &mut [u32])
+    axpy2 => axpy2_impl(w: &mut [u16], len: usize, cols: &[u32], a: (&[f32], &[f32]), b: (&[f32], &[f32]), pass: u64, bad: &mut [u32], wide: &mut [f32])
 );
-dispatch!(
+dispatch!(f16c:
     /// Column cols[k] += a[k] * s, computed in f64, rounded to f16.
-    fold => fold_impl(w: &mut [u16], len: usize, cols: &[u32], a: &[f64], s: &[f64], pass: u64, bad: &mut [u32])
+    fold => fold_impl(w: &mut [u16], len: usize, cols: &[u32], a: &[f64], s: &[f64], pass: u64, bad: &mut [u32], wide: &mut [f32])
 );
-dispatch!(
+dispatch!(f16c:
     /// Column cols[k] += a[k] * row rows[k] of `r`, in f64, rounded to f16.
-    fold_rows => fold_rows_impl(w: &mut [u16], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], pass: u64, bad: &mut [u32])
+    fold_rows => fold_rows_impl(w: &mut [u16], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], pass: u64, bad: &mut [u32], wide: &mut [f32])
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    fn has_f16c() -> bool {
+        #[cfg(target_arch = "x86_64")]
+        return std::arch::is_x86_feature_detected!("f16c");
+        #[cfg(not(target_arch = "x86_64"))]
+        false
+    }
+
+    /// Every finite f16 pattern, in a length that leaves a tail past whole vectors.
+    fn finite_patterns() -> Vec<u16> {
+        let mut h: Vec<u16> = (0..=u16::MAX).filter(|h| h & 0x7C00 != 0x7C00).collect();
+        h.extend([0x0001, 0x8400, 0x7BFF]);
+        h
+    }
+
+    #[test]
+    fn the_conversion_instructions_agree_with_the_integer_conversions() {
+        if !has_f16c() {
+            return;
+        }
+        let h = finite_patterns();
+        assert_ne!(h.len() % 8, 0);
+        let mut wide = vec![0.0f32; h.len()];
+        widen(&h, &mut wide);
+        for (&h, &v) in h.iter().zip(&wide) {
+            assert_eq!(v.to_bits(), f16_to_f32(h).to_bits(), "pattern {h:#06x}");
+        }
+        let mut back = vec![0u16; h.len()];
+        narrow(&wide, &mut back);
+        assert_eq!(back, h);
+        let mut tmp = vec![1.5f32; h.len()];
+        add_widened::<true>(&mut tmp, &h);
+        for (&h, &t) in h.iter().zip(&tmp) {
+            assert_eq!(
+                t.to_bits(),
+                (1.5 + f16_to_f32(h)).to_bits(),
+                "pattern {h:#06x}"
+            );
+        }
+    }
+
+    /// Columns of f16 weights across the range (subnormal, near the limit)
+    /// and update lanes large enough that some writes overflow.
+    fn columns(rng: &mut Xoshiro256PlusPlus, features: usize, len: usize) -> Vec<u16> {
+        let patterns = finite_patterns();
+        (0..features * len)
+            .map(|_| patterns[rng.random_range(0..patterns.len())])
+            .collect()
+    }
+
+    #[test]
+    fn every_kernel_writes_the_same_with_and_without_the_conversion_instructions() {
+        if !has_f16c() {
+            return;
+        }
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let (features, len) = (24, 45);
+        let w0 = columns(&mut rng, features, len);
+        let cols: Vec<u32> = vec![3, 17, 0, 23, 9, 11];
+        let a: Vec<f32> = cols.iter().map(|_| rng.random_range(-2.0..2.0)).collect();
+        let b: Vec<f32> = cols.iter().map(|_| rng.random_range(-2.0..2.0)).collect();
+        let a64: Vec<f64> = a.iter().map(|&x| f64::from(x)).collect();
+        let lane = |rng: &mut Xoshiro256PlusPlus| -> f32 {
+            let scale = [1e-7, 1e-3, 1.0, 1e4, 1e5][rng.random_range(0..5)];
+            rng.random_range(-1.0..1.0) * scale
+        };
+        let va: Vec<f32> = (0..len).map(|_| lane(&mut rng)).collect();
+        let vb: Vec<f32> = (0..len).map(|_| lane(&mut rng)).collect();
+        let s: Vec<f64> = va.iter().map(|&x| f64::from(x)).collect();
+        let rows: Vec<u32> = cols.iter().map(|_| rng.random_range(0..3)).collect();
+        let r: Vec<f64> = (0..3 * len).map(|_| f64::from(lane(&mut rng))).collect();
+        type Kernel<'a> = dyn Fn(bool, &mut [u16], &mut [u32], &mut [f32]) + 'a;
+        let kernels: [(&str, Box<Kernel<'_>>); 4] = [
+            (
+                "axpy",
+                Box::new(|f, w, bad, wide| {
+                    if f {
+                        axpy_impl::<true>(w, len, &cols, &a, &va, 7, bad, wide)
+                    } else {
+                        axpy_impl::<false>(w, len, &cols, &a, &va, 7, bad, wide)
+                    }
+                }),
+            ),
+            (
+                "axpy2",
+                Box::new(|f, w, bad, wide| {
+                    let (x, y) = ((&a[..], &va[..]), (&b[..], &vb[..]));
+                    if f {
+                        axpy2_impl::<true>(w, len, &cols, x, y, 7, bad, wide)
+                    } else {
+                        axpy2_impl::<false>(w, len, &cols, x, y, 7, bad, wide)
+                    }
+                }),
+            ),
+            (
+                "fold",
+                Box::new(|f, w, bad, wide| {
+                    if f {
+                        fold_impl::<true>(w, len, &cols, &a64, &s, 7, bad, wide)
+                    } else {
+                        fold_impl::<false>(w, len, &cols, &a64, &s, 7, bad, wide)
+                    }
+                }),
+            ),
+            (
+                "fold_rows",
+                Box::new(|f, w, bad, wide| {
+                    if f {
+                        fold_rows_impl::<true>(w, len, &cols, &a64, &rows, &r, 7, bad, wide)
+                    } else {
+                        fold_rows_impl::<false>(w, len, &cols, &a64, &rows, &r, 7, bad, wide)
+                    }
+                }),
+            ),
+        ];
+        for (name, kernel) in &kernels {
+            let mut out = Vec::new();
+            for f16c in [false, true] {
+                let (mut w, mut bad, mut wide) = (w0.clone(), vec![0u32; len], vec![0.0; len]);
+                kernel(f16c, &mut w, &mut bad, &mut wide);
+                out.push((w, bad));
+            }
+            assert_ne!(out[0].0, w0, "{name} wrote nothing");
+            assert!(out[0].1.contains(&1), "{name} marked no lane");
+            assert_eq!(out[0], out[1], "{name}");
+        }
+        let x: Vec<u32> = (0..features as u32).rev().collect();
+        let mut sums = Vec::new();
+        for f16c in [false, true] {
+            let (mut acc, mut tmp) = (vec![0.0; len], vec![0.0; len]);
+            if f16c {
+                sum_columns_impl::<true>(&w0, len, &x, &mut acc, &mut tmp);
+            } else {
+                sum_columns_impl::<false>(&w0, len, &x, &mut acc, &mut tmp);
+            }
+            sums.push(acc.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
+        }
+        assert_eq!(sums[0], sums[1]);
+    }
+}

@@ -19,7 +19,7 @@
 const CHUNK: usize = 16;
 
 /// Columns ahead of the one being read whose cache lines are requested early.
-const AHEAD: usize = 2;
+pub(crate) const AHEAD: usize = 2;
 
 /// The largest weight magnitude stored: f32::MAX / [`CHUNK`], so that the
 /// f32 partial sums of the predictions (`CHUNK` columns each) stay finite.
@@ -81,12 +81,13 @@ fn mark<T>(
 /// Asks for column `j`'s cache lines ahead of use: the columns of a step are
 /// scattered, so the hardware prefetcher cannot guess the next one.
 #[inline(always)]
-fn prefetch_column(w: &[f32], len: usize, j: u32) {
+pub(crate) fn prefetch_column<T>(w: &[T], len: usize, j: u32) {
     #[cfg(target_arch = "x86_64")]
     {
         let start = j as usize * len;
         if start + len <= w.len() {
             let p = w[start..].as_ptr();
+            let line = 64 / std::mem::size_of::<T>().max(1);
             let mut k = 0;
             while k < len {
                 // SAFETY: prefetching is a hint with no memory access of its own;
@@ -96,7 +97,7 @@ fn prefetch_column(w: &[f32], len: usize, j: u32) {
                         p.add(k).cast(),
                     )
                 };
-                k += 16;
+                k += line;
             }
         }
     }
@@ -252,6 +253,43 @@ macro_rules! dispatch {
                 }
             }
             $impl_($($arg),*)
+        }
+    };
+    // A kernel generic over `const F16C: bool`: `true` compiled for AVX2 and
+    // F16C where the CPU has both, `false` elsewhere.
+    (f16c: $(#[$doc:meta])* $name:ident => $impl_:ident ($($arg:ident : $ty:ty),*)) => {
+        $(#[$doc])*
+        #[inline]
+        #[allow(clippy::too_many_arguments)]
+        pub(crate) fn $name($($arg: $ty),*) {
+            #[cfg(target_arch = "x86_64")]
+            {
+                #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2,f16c")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast512($($arg: $ty),*) {
+                    $impl_::<true>($($arg),*)
+                }
+                #[target_feature(enable = "avx2,f16c")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast($($arg: $ty),*) {
+                    $impl_::<true>($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                    && std::arch::is_x86_feature_detected!("f16c")
+                {
+                    // SAFETY: the CPU supports AVX-512 (F, BW, VL) and F16C, checked just above.
+                    return unsafe { fast512($($arg),*) };
+                }
+                if std::arch::is_x86_feature_detected!("avx2")
+                    && std::arch::is_x86_feature_detected!("f16c")
+                {
+                    // SAFETY: the CPU supports AVX2 and F16C, checked just above.
+                    return unsafe { fast($($arg),*) };
+                }
+            }
+            $impl_::<false>($($arg),*)
         }
     };
 }

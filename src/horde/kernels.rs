@@ -1,12 +1,13 @@
-//! The column kernels of the batched step, compiled twice: for the baseline
-//! target and, on x86-64, for AVX2 + FMA, chosen once at run time.
+//! The column kernels of the batched step, compiled for the baseline target
+//! and, on x86-64, for AVX2 and for AVX-512, the widest the CPU has chosen at
+//! run time.
 //!
 //! A block's weights are `features * len` f32, feature-major: column j is
 //! `w[j * len..][..len]`. Every kernel walks a list of columns and does the
 //! same vertical operation on each, which the compiler vectorises across
-//! demons. The arithmetic (and so every result) is identical on every path
-//! except for FMA contraction, which the AVX2 path does not enable for the
-//! f32 axpys: `mul_add` is never called, so both paths round alike.
+//! demons. The arithmetic (and so every result) is identical on every path:
+//! no path enables FMA contraction (`mul_add` is never called), so all
+//! round alike.
 //!
 //! Every kernel that writes weights can check the f32 value it is about to
 //! store: given a `bad` buffer, a value that is NaN or beyond [`WEIGHT_LIMIT`]
@@ -233,7 +234,7 @@ fn fold_rows_impl(
 }
 
 /// A kernel `$name` calling `$impl_`, compiled for the baseline and, on
-/// x86-64, for AVX2, chosen at run time (also used by [`super::half`]).
+/// x86-64, for AVX2 and AVX-512, chosen at run time (also used by [`super::half`]).
 macro_rules! dispatch {
     ($(#[$doc:meta])* $name:ident => $impl_:ident ($($arg:ident : $ty:ty),*)) => {
         $(#[$doc])*
@@ -242,10 +243,22 @@ macro_rules! dispatch {
         pub(crate) fn $name($($arg: $ty),*) {
             #[cfg(target_arch = "x86_64")]
             {
+                #[target_feature(enable = "avx512f,avx512bw,avx512vl,avx2")]
+                #[allow(clippy::too_many_arguments)]
+                unsafe fn fast512($($arg: $ty),*) {
+                    $impl_($($arg),*)
+                }
                 #[target_feature(enable = "avx2")]
                 #[allow(clippy::too_many_arguments)]
                 unsafe fn fast($($arg: $ty),*) {
                     $impl_($($arg),*)
+                }
+                if std::arch::is_x86_feature_detected!("avx512f")
+                    && std::arch::is_x86_feature_detected!("avx512bw")
+                    && std::arch::is_x86_feature_detected!("avx512vl")
+                {
+                    // SAFETY: the CPU supports AVX-512 (F, BW, VL), checked just above.
+                    return unsafe { fast512($($arg),*) };
                 }
                 if std::arch::is_x86_feature_detected!("avx2") {
                     // SAFETY: the CPU supports AVX2, checked just above.
@@ -324,3 +337,73 @@ dispatch!(
     /// Column cols[k] += a[k] * row rows[k] of `r` (rows of `len`), in f64, rounded once.
     fold_rows => fold_rows_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], bad: Option<&mut [u32]>)
 );
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// The dispatched kernels (the widest path this CPU has) against their
+    /// bodies called directly (the baseline): the same bits, and the same
+    /// lanes marked where a write would leave the range.
+    #[test]
+    fn every_path_computes_the_same_bits() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let (features, len) = (40, 77);
+        let mut value = |big: f32| {
+            let x: f32 = rng.random_range(-1.0..1.0);
+            if rng.random_range(0..9) == 0 {
+                x * big
+            } else {
+                x
+            }
+        };
+        let w0: Vec<f32> = (0..features * len).map(|_| value(WEIGHT_LIMIT)).collect();
+        let cols: Vec<u32> = vec![5, 39, 0, 12, 7, 30, 21];
+        let a: Vec<f32> = cols.iter().map(|_| value(1.0)).collect();
+        let b: Vec<f32> = cols.iter().map(|_| value(1.0)).collect();
+        let va: Vec<f32> = (0..len).map(|_| value(3e38)).collect();
+        let vb: Vec<f32> = (0..len).map(|_| value(3e38)).collect();
+        let a64: Vec<f64> = a.iter().map(|&x| f64::from(x)).collect();
+        let s: Vec<f64> = va.iter().map(|&x| f64::from(x)).collect();
+        let rows: Vec<u32> = cols.iter().map(|&j| j % 3).collect();
+        let r: Vec<f64> = (0..3 * len).map(|k| s[k % len] * 0.5).collect();
+        let run = |direct: bool, k: usize| {
+            let (mut w, mut bad) = (w0.clone(), vec![0u32; len]);
+            let bad_ = Some(&mut bad[..]);
+            match (k, direct) {
+                (0, true) => add_impl(&mut w, len, &cols, &va, bad_),
+                (0, false) => add(&mut w, len, &cols, &va, bad_),
+                (1, true) => axpy_impl(&mut w, len, &cols, &a, &va, bad_),
+                (1, false) => axpy(&mut w, len, &cols, &a, &va, bad_),
+                (2, true) => axpy2_impl(&mut w, len, &cols, (&a, &va), (&b, &vb), bad_),
+                (2, false) => axpy2(&mut w, len, &cols, (&a, &va), (&b, &vb), bad_),
+                (3, true) => fold_impl(&mut w, len, &cols, &a64, &s, bad_),
+                (3, false) => fold(&mut w, len, &cols, &a64, &s, bad_),
+                (4, true) => fold_rows_impl(&mut w, len, &cols, &a64, &rows, &r, bad_),
+                (4, false) => fold_rows(&mut w, len, &cols, &a64, &rows, &r, bad_),
+                _ => unreachable!(),
+            }
+            (w.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), bad)
+        };
+        for k in 0..5 {
+            let (direct, dispatched) = (run(true, k), run(false, k));
+            assert!(direct.1.contains(&1), "kernel {k} marked no lane");
+            assert_eq!(direct, dispatched, "kernel {k}");
+        }
+        let sums = |direct: bool, weighted: bool| {
+            let (mut acc, mut tmp) = (vec![0.0; len], vec![0.0; len]);
+            let small: Vec<f32> = w0.iter().map(|x| x / WEIGHT_LIMIT).collect();
+            match (weighted, direct) {
+                (false, true) => sum_columns_impl(&small, len, &cols, &mut acc, &mut tmp),
+                (false, false) => sum_columns(&small, len, &cols, &mut acc, &mut tmp),
+                (true, true) => sum_weighted_impl(&small, len, &cols, &a, &mut acc, &mut tmp),
+                (true, false) => sum_weighted(&small, len, &cols, &a, &mut acc, &mut tmp),
+            }
+            acc.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
+        };
+        assert_eq!(sums(true, false), sums(false, false));
+        assert_eq!(sums(true, true), sums(false, true));
+    }
+}

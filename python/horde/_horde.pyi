@@ -288,6 +288,7 @@ class Diagnostics:
 
 _SensorPolicy: TypeAlias = Literal["reject", "skip"]
 _TraceMethod: TypeAlias = Literal["auto", "deferred", "direct"]
+_WeightStore: TypeAlias = Literal["f32", "f16"]
 
 @final
 class Horde:
@@ -311,6 +312,7 @@ class Horde:
         threads: int | None = None,
         sensor_policy: _SensorPolicy | str = "reject",
         trace_method: _TraceMethod | str = "auto",
+        weight_store: _WeightStore | str = "f32",
         rupee: Sequence[int] = ...,
         ude_rate: float = 0.01,
     ) -> Horde:
@@ -324,8 +326,10 @@ class Horde:
         ``sensor_policy`` says what a NaN or infinite reading does
         (``"reject"``: the step raises ``ValueError``; ``"skip"``: it is skipped
         and counted), ``trace_method`` how traces are held (``"auto"``,
-        ``"deferred"``, ``"direct"``; all exact), ``rupee`` lists demons to
-        track RUPEE for, and ``ude_rate`` is the rate of the averages behind UDE.
+        ``"deferred"``, ``"direct"``; all exact), ``weight_store`` how the
+        weights are held (``"f32"``, exact; ``"f16"``, half the memory, each
+        write rounded stochastically), ``rupee`` lists demons to track RUPEE
+        for, and ``ude_rate`` is the rate of the averages behind UDE.
         """
     @staticmethod
     def from_preset(
@@ -335,6 +339,7 @@ class Horde:
         threads: int | None = None,
         sensor_policy: _SensorPolicy | str = "reject",
         trace_method: _TraceMethod | str = "auto",
+        weight_store: _WeightStore | str = "f32",
         ude_rate: float = 0.01,
     ) -> Horde:
         """A horde of the demons of the preset file at ``path`` (the TOML format of
@@ -348,6 +353,7 @@ class Horde:
         threads: int | None = None,
         sensor_policy: _SensorPolicy | str = "reject",
         trace_method: _TraceMethod | str = "auto",
+        weight_store: _WeightStore | str = "f32",
         ude_rate: float = 0.01,
         name: str = "<string>",
     ) -> Horde:

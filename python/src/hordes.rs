@@ -15,8 +15,8 @@ use std::path::PathBuf;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, TryLockError};
 
-use horde::horde::TraceMethod;
 use horde::horde::{ControlSpec, Diagnostics as CoreDiagnostics, RupeeParams, SensorPolicy};
+use horde::horde::{TraceMethod, WeightStore};
 use horde::preset::Preset;
 use horde::question::{ActionTaken, Cumulant as CoreCumulant, Question, StateValue, TargetPolicy};
 use horde::{DemonId, DemonSpec, Horde as CoreHorde, HordeBuilder};
@@ -64,6 +64,7 @@ struct Options<'a> {
     threads: Option<i64>,
     sensor_policy: &'a str,
     trace_method: &'a str,
+    weight_store: &'a str,
     ude_rate: f64,
 }
 
@@ -91,9 +92,19 @@ impl Options<'_> {
                 )));
             }
         };
+        let store = match self.weight_store {
+            "f32" => WeightStore::F32,
+            "f16" => WeightStore::F16,
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "unknown weight_store '{other}'; expected 'f32' or 'f16'"
+                )));
+            }
+        };
         Ok(builder
             .sensor_policy(policy)
             .trace_method(method)
+            .weight_store(store)
             .ude_rate(self.ude_rate))
     }
 }
@@ -310,10 +321,12 @@ impl Horde {
     /// `sensor_policy` says what a NaN or infinite reading does (`"reject"`:
     /// the step raises `ValueError`; `"skip"`: it is skipped and counted),
     /// `trace_method` how traces are held (`"auto"`, `"deferred"`, `"direct"`;
-    /// all exact), `rupee` lists demons to track RUPEE for, and `ude_rate` is
-    /// the rate of the averages behind UDE.
+    /// all exact), `weight_store` how the weights are (`"f32"`, exact; `"f16"`,
+    /// half the memory, each write rounded stochastically), `rupee` lists
+    /// demons to track RUPEE for, and `ude_rate` is the rate of the averages
+    /// behind UDE.
     #[new]
-    #[pyo3(signature = (features, demons, *, custom_cumulant = None, threads = None, sensor_policy = "reject", trace_method = "auto", rupee = Vec::new(), ude_rate = 0.01))]
+    #[pyo3(signature = (features, demons, *, custom_cumulant = None, threads = None, sensor_policy = "reject", trace_method = "auto", weight_store = "f32", rupee = Vec::new(), ude_rate = 0.01))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         py: Python<'_>,
@@ -323,6 +336,7 @@ impl Horde {
         threads: Option<i64>,
         sensor_policy: &str,
         trace_method: &str,
+        weight_store: &str,
         rupee: Vec<i64>,
         ude_rate: f64,
     ) -> PyResult<Self> {
@@ -359,6 +373,7 @@ impl Horde {
             threads,
             sensor_policy,
             trace_method,
+            weight_store,
             ude_rate,
         };
         let mut builder = options.apply(horde_builder(features)?)?;
@@ -442,7 +457,7 @@ impl Horde {
     /// the Rust crate's `demons/*.toml`), scaled to `demons` demons if given
     /// (its expansion cycled with fresh draws).
     #[staticmethod]
-    #[pyo3(signature = (path, *, demons = None, threads = None, sensor_policy = "reject", trace_method = "auto", ude_rate = 0.01))]
+    #[pyo3(signature = (path, *, demons = None, threads = None, sensor_policy = "reject", trace_method = "auto", weight_store = "f32", ude_rate = 0.01))]
     fn from_preset(
         py: Python<'_>,
         path: PathBuf,
@@ -450,6 +465,7 @@ impl Horde {
         threads: Option<i64>,
         sensor_policy: &str,
         trace_method: &str,
+        weight_store: &str,
         ude_rate: f64,
     ) -> PyResult<Self> {
         let preset = Preset::load(&path).map_err(raise)?;
@@ -457,6 +473,7 @@ impl Horde {
             threads,
             sensor_policy,
             trace_method,
+            weight_store,
             ude_rate,
         };
         Self::from_parsed(py, preset, demons, &options)
@@ -464,7 +481,7 @@ impl Horde {
 
     /// `from_preset` for preset text; `name` stands for the file in error messages.
     #[staticmethod]
-    #[pyo3(signature = (text, *, demons = None, threads = None, sensor_policy = "reject", trace_method = "auto", ude_rate = 0.01, name = "<string>"))]
+    #[pyo3(signature = (text, *, demons = None, threads = None, sensor_policy = "reject", trace_method = "auto", weight_store = "f32", ude_rate = 0.01, name = "<string>"))]
     #[allow(clippy::too_many_arguments)]
     fn from_toml(
         py: Python<'_>,
@@ -473,6 +490,7 @@ impl Horde {
         threads: Option<i64>,
         sensor_policy: &str,
         trace_method: &str,
+        weight_store: &str,
         ude_rate: f64,
         name: &str,
     ) -> PyResult<Self> {
@@ -481,6 +499,7 @@ impl Horde {
             threads,
             sensor_policy,
             trace_method,
+            weight_store,
             ude_rate,
         };
         Self::from_parsed(py, preset, demons, &options)
@@ -797,7 +816,8 @@ impl Horde {
         let (features, steps) = self.with(py, |core| (core.features(), core.steps()))?;
         Ok(format!(
             "Horde({} demons, {features} features, {} sensors, {steps} steps)",
-            self.ids.len(), self.sensors
+            self.ids.len(),
+            self.sensors
         ))
     }
 

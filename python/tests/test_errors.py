@@ -118,6 +118,8 @@ def test_bad_hordes() -> None:
          ValueError, "not a control demon"),
         (lambda: horde.Horde(coder, [ok], sensor_policy="ignore"), ValueError, "sensor_policy"),
         (lambda: horde.Horde(coder, [ok], trace_method="fast"), ValueError, "trace_method"),
+        (lambda: horde.Horde(coder, [ok], weight_store="bf16"), ValueError, "weight_store"),
+        (lambda: horde.Horde.from_toml(PRESET, weight_store="f64"), ValueError, "weight_store"),
         (lambda: horde.Horde(coder, [ok], threads=0), ValueError, "threads"),
         (lambda: horde.Horde(coder, [ok], ude_rate=2.0), ValueError, "ude_rate"),
         (lambda: horde.Horde(coder, [ok], rupee=[4]), ValueError, "rupee"),

@@ -93,6 +93,22 @@ def preset_in_python() -> list[horde.Demon]:
     return demons
 
 
+def test_the_f16_store_predicts_near_the_exact_store(observations: np.ndarray) -> None:
+    """Every write of the f16 store is rounded: over a stream its predictions
+    are not the exact store's numbers, but stay within a small fraction of them."""
+    exact = horde.Horde.from_toml(PRESET)
+    half = horde.Horde.from_toml(PRESET, weight_store="f16")
+    for h in (exact, half):
+        h.start(observations[0])
+        for row in observations[1:]:
+            h.step(row)
+    e, f = exact.predictions(), half.predictions()
+    assert not np.array_equal(e, f)
+    rms = float(np.sqrt(np.mean(e**2)))
+    assert rms > 0.1
+    assert float(np.sqrt(np.mean((e - f) ** 2))) < 0.01 * rms
+
+
 def test_python_built_horde_predicts_as_the_same_preset(tmp_path, observations: np.ndarray) -> None:
     from_text = horde.Horde.from_toml(PRESET)
     path = tmp_path / "two.toml"

@@ -402,29 +402,6 @@ impl Block {
         self.v_old.iter_mut().for_each(|v| *v = 0.0);
     }
 
-    /// U_j += a_j S over `cols`, in f64, then S = 0.
-    pub(crate) fn fold(&mut self, cols: &[u32], a: &[f64]) {
-        if self.half {
-            let pass = self.next_pass();
-            half::fold(
-                &mut self.w16,
-                self.len,
-                cols,
-                a,
-                &self.s,
-                pass,
-                &mut self.bad,
-                &mut self.wide,
-            );
-        } else {
-            let change = max_abs(a) * max_abs(&self.s);
-            let bad = checked(&mut self.w_max, &mut self.bad, change);
-            kernels::fold(&mut self.w, self.len, cols, a, &self.s, bad);
-            self.round(cols);
-        }
-        self.s.iter_mut().for_each(|s| *s = 0.0);
-    }
-
     /// Rounds the columns just written to the block's store (a no-op for f32).
     fn round(&mut self, cols: &[u32]) {
         if let Some(r) = &mut self.rounder {
@@ -465,7 +442,7 @@ impl Block {
 
     /// Closes the open epoch: R'_k += π(k, cur) S for the live epochs in
     /// `ring` (the closing one last, where R' = S), then S = 0.
-    fn close_epoch(&mut self, ring: &[(u32, f64)]) {
+    pub(crate) fn close_epoch(&mut self, ring: &[(u32, f64)]) {
         let len = self.len;
         let Some((&(last, _), older)) = ring.split_last() else {
             return;

@@ -148,11 +148,13 @@ impl Group {
         };
         match &mut self.trace {
             Shared::Deferred { epochs, .. } => {
-                let (old, open) = epochs.restart(x, add);
+                let plan = &mut self.plan;
+                epochs.restart(x, add, &mut plan.evict, &mut plan.cut, &mut plan.lazy);
                 for block in &mut self.blocks {
                     block.writes_at(step, true);
-                    block.catch_up(&old);
-                    block.fold(&open.cols, &open.coef);
+                    block.catch_up(&plan.evict);
+                    block.close_epoch(&plan.cut);
+                    block.catch_up(&plan.lazy);
                 }
             }
             Shared::Direct { trace, .. } => trace.restart(x, add),

@@ -103,28 +103,29 @@ impl EpochTrace {
             .count()
     }
 
-    /// The trace of an episode's start, `add` on every feature of x_0, after
-    /// bringing every column into the open epoch. Returns what the blocks
-    /// fold first: the closed epochs' columns (U_j += c_j R'_k), then the
-    /// open epoch's (U_j += ê_j S).
-    pub fn restart(&mut self, x: &[u32], add: f64) -> (Folds, Folds) {
-        let (mut old, mut open) = (Folds::default(), Folds::default());
-        for j in 0..self.coef.len() {
-            self.catch_up(j as u32, &mut old);
-            if self.coef[j] != 0.0 {
-                open.push(j as u32, self.coef[j], 0);
-            }
-        }
-        self.coef.iter_mut().for_each(|c| *c = 0.0);
-        self.cur += 1;
-        self.oldest = self.cur;
-        self.epoch.iter_mut().for_each(|k| *k = self.cur);
-        self.pi[slot(self.cur) as usize] = 1.0;
+    /// The trace of an episode's start, `add` on every feature of x_0. The
+    /// open epoch ends carrying nothing into the next (a cut, as by rho = 0),
+    /// so only x_0's columns are brought into the new epoch now; the rest
+    /// catch up when next active, as after any cut. The blocks then apply, in
+    /// order, `evict` (room in the ring), `cut` (the ring's update) and `lazy`
+    /// (x_0's columns): O(m d), whatever the trace's length.
+    pub fn restart(
+        &mut self,
+        x: &[u32],
+        add: f64,
+        evict: &mut Folds,
+        cut: &mut Vec<(u32, f64)>,
+        lazy: &mut Folds,
+    ) {
+        evict.clear();
+        lazy.clear();
+        self.make_room(evict);
+        self.close(0.0, cut);
         self.scale = 1.0;
         for &j in x {
+            self.catch_up(j, lazy);
             self.coef[j as usize] = add;
         }
-        (old, open)
     }
 
     /// Keeps room in the ring for two closes this step: when it is nearly full,

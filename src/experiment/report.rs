@@ -48,6 +48,11 @@ pub struct CalibrationPoint {
     /// Median learning step of the run's Experiment 1 episodes at this load
     /// (the sequential schedules'; concurrent's horde runs beside acting).
     pub measured_ms: f64,
+    /// The 10th and 90th percentiles of the same episodes' steps: how far
+    /// the machine moved the step at one count during the run.
+    pub p10_ms: f64,
+    /// See [`p10_ms`](Self::p10_ms).
+    pub p90_ms: f64,
 }
 
 /// One load of Experiment 1 and its results.
@@ -235,14 +240,18 @@ fn summary(
         .collect();
     let calibration = loads
         .iter()
-        .map(|l| CalibrationPoint {
-            target_ms: l.target_ms,
-            demons: l.demons,
-            measured_ms: median(
-                of_target(exp1, l.target_ms)
-                    .filter(|r| r.condition != Schedule::Concurrent.name())
-                    .filter_map(|r| r.step_ms),
-            ),
+        .map(|l| {
+            let steps: Vec<f64> = of_target(exp1, l.target_ms)
+                .filter(|r| r.condition != Schedule::Concurrent.name())
+                .filter_map(|r| r.step_ms)
+                .collect();
+            CalibrationPoint {
+                target_ms: l.target_ms,
+                demons: l.demons,
+                measured_ms: median(steps.iter().copied()),
+                p10_ms: quantile(steps.iter().copied(), 0.1),
+                p90_ms: quantile(steps.iter().copied(), 0.9),
+            }
         })
         .collect();
     let impact_target = p.targets_ms[p.impact_load];
@@ -485,7 +494,7 @@ fn report(s: &Summary) -> String {
     );
     let _ = writeln!(
         r,
-        "## Calibration\n\n| target ms | demons | measured ms | off by |\n|---|---|---|---|"
+        "## Calibration\n\nThe measured step is the median over the sequential orders' Experiment 1 episodes at the load; p10 and p90 are of the same episodes.\n\n| target ms | demons | measured ms | off by | p10 ms | p90 ms |\n|---|---|---|---|---|---|"
     );
     for c in &s.calibration {
         let off = if c.target_ms > 0.0 {
@@ -495,8 +504,8 @@ fn report(s: &Summary) -> String {
         };
         let _ = writeln!(
             r,
-            "| {} | {} | {:.2} | {off} |",
-            c.target_ms, c.demons, c.measured_ms
+            "| {} | {} | {:.2} | {off} | {:.2} | {:.2} |",
+            c.target_ms, c.demons, c.measured_ms, c.p10_ms, c.p90_ms
         );
     }
     if !s.rechecks.is_empty() {

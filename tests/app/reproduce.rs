@@ -138,6 +138,20 @@ fn two_shards_merged_hold_the_units_onsets_and_episodes_of_one_run() {
     ] {
         assert!(merged_dir.join(file).is_file(), "{file}");
     }
+    // Each load's measured step lies between the percentiles reported beside it.
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(merged_dir.join("summary.json")).unwrap())
+            .unwrap();
+    for c in summary["calibration"].as_array().unwrap() {
+        let at = |k: &str| c[k].as_f64().unwrap();
+        if c["demons"].as_u64().unwrap() > 0 {
+            assert!(
+                0.0 < at("p10_ms") && at("p10_ms") <= at("measured_ms"),
+                "{c}"
+            );
+            assert!(at("measured_ms") <= at("p90_ms"), "{c}");
+        }
+    }
     // A merge of one shard alone names what is missing.
     let e = merge(&shards[..1], &root.join("half"))
         .unwrap_err()

@@ -12,9 +12,10 @@
 use std::time::Instant;
 
 use super::{Agent, Cycle, CycleRecord, Cycles, ns};
-use crate::control::Transition;
+use crate::control::{ControlLearner, Transition};
 use crate::env::{AsyncEnv, Observation};
 use crate::error::{Error, Result};
+use crate::features::FeatureMap;
 
 /// Algorithm 1, SARSA: observe, choose, learn, act.
 pub(super) fn standard(
@@ -58,7 +59,7 @@ pub(super) fn interruptible(
     env: &mut dyn AsyncEnv,
     cycles: &mut Cycles,
 ) -> Result<()> {
-    let mut run = Run::begin(agent, env)?;
+    let mut run = Run::begin_interruptibly(agent, env)?;
     while let Some(reward) = run.observe()? {
         let mut rec = run.choose()?;
         if run.situation_changed() {
@@ -86,6 +87,76 @@ struct TakeOver {
     state: u32,
 }
 
+/// The polls of an interruptible learning step: the first that sees another
+/// control state than `state` chooses and acts on it at once (the take-over);
+/// rewards the polls took in are carried into the next cycle.
+struct Poller {
+    state: u32,
+    poll: Observation,
+    x_poll: Vec<u32>,
+    taken_over: Option<TakeOver>,
+    failure: Option<Error>,
+    carried: f64,
+}
+
+impl Poller {
+    fn new(state: u32) -> Self {
+        Poller {
+            state,
+            poll: Observation::default(),
+            x_poll: Vec::new(),
+            taken_over: None,
+            failure: None,
+            carried: 0.0,
+        }
+    }
+
+    /// One poll, between two blocks of the horde's step.
+    fn poll(
+        &mut self,
+        env: &mut dyn AsyncEnv,
+        controller: &mut dyn ControlLearner,
+        control_features: &dyn FeatureMap,
+    ) {
+        if self.taken_over.is_some() || self.failure.is_some() {
+            return;
+        }
+        if let Err(e) = env.observe_into(&mut self.poll) {
+            self.failure = Some(e);
+            return;
+        }
+        self.carried += self.poll.reward;
+        if self.poll.done() || self.poll.control_state == self.state {
+            return;
+        }
+        control_features.active(&self.poll.sensors, &mut self.x_poll);
+        match controller
+            .choose(&self.x_poll)
+            .and_then(|a| env.act(a).map(|t| (a, t)))
+        {
+            Ok((action, acted)) => {
+                self.taken_over = Some(TakeOver {
+                    x: std::mem::take(&mut self.x_poll),
+                    action,
+                    acted,
+                    state: self.poll.control_state,
+                })
+            }
+            Err(e) => self.failure = Some(e),
+        }
+    }
+
+    /// Carries the polls' rewards into `c`; returns the take-over, if any,
+    /// or the first failure of a poll.
+    fn finish(self, c: &mut Cycle) -> Result<Option<TakeOver>> {
+        c.carried += self.carried;
+        match self.failure {
+            Some(e) => Err(e),
+            None => Ok(self.taken_over),
+        }
+    }
+}
+
 /// One episode of a sequential order: the agent, the environment, the
 /// latest observation S' and the cycle's state (S, A).
 struct Run<'a> {
@@ -99,9 +170,40 @@ struct Run<'a> {
 impl<'a> Run<'a> {
     /// Resets the environment, observes S_0, chooses and sends A_0, and starts the horde.
     fn begin(agent: &'a mut Agent, env: &'a mut dyn AsyncEnv) -> Result<Run<'a>> {
+        let run = Self::open(agent, env)?;
+        run.agent.horde.start(&run.obs.sensors)?;
+        Ok(run)
+    }
+
+    /// [`begin`](Self::begin) with the horde started block by block, polling
+    /// between blocks as [`learn_interruptibly`](Self::learn_interruptibly)
+    /// does: a change from S_0's control state is chosen for and acted on at
+    /// once, that decision replacing A_0.
+    fn begin_interruptibly(agent: &'a mut Agent, env: &'a mut dyn AsyncEnv) -> Result<Run<'a>> {
+        let mut run = Self::open(agent, env)?;
+        let mut poller = Poller::new(run.c.state);
+        let Agent {
+            controller,
+            control_features,
+            horde,
+            ..
+        } = &mut *run.agent;
+        let env = &mut *run.env;
+        horde.start_interruptible(&run.obs.sensors, &mut || {
+            poller.poll(env, controller.as_mut(), control_features.as_ref())
+        })?;
+        if let Some(t) = poller.finish(&mut run.c)? {
+            run.c.x = t.x;
+            run.c.a = t.action;
+            run.c.state = t.state;
+        }
+        Ok(run)
+    }
+
+    /// Resets the environment, observes S_0, chooses and sends A_0.
+    fn open(agent: &'a mut Agent, env: &'a mut dyn AsyncEnv) -> Result<Run<'a>> {
         let mut obs = Observation::default();
         let c = agent.begin(env, &mut obs)?;
-        agent.horde.start(&obs.sensors)?;
         let start = obs.time;
         Ok(Run {
             agent,
@@ -203,7 +305,7 @@ impl<'a> Run<'a> {
         reward: f64,
     ) -> Result<Option<TakeOver>> {
         let t_learn = self.learn_control(rec, reward)?;
-        let state = self.obs.control_state;
+        let mut poller = Poller::new(self.obs.control_state);
         let Agent {
             controller,
             control_features,
@@ -211,41 +313,10 @@ impl<'a> Run<'a> {
             ..
         } = &mut *self.agent;
         let env = &mut *self.env;
-        let (mut poll, mut x_poll) = (Observation::default(), Vec::new());
-        let (mut taken_over, mut failure, mut carried) = (None, None, 0.0);
-        let mut between = || {
-            if taken_over.is_some() || failure.is_some() {
-                return;
-            }
-            if let Err(e) = env.observe_into(&mut poll) {
-                failure = Some(e);
-                return;
-            }
-            carried += poll.reward;
-            if poll.done() || poll.control_state == state {
-                return;
-            }
-            control_features.active(&poll.sensors, &mut x_poll);
-            match controller
-                .choose(&x_poll)
-                .and_then(|a| env.act(a).map(|t| (a, t)))
-            {
-                Ok((action, acted)) => {
-                    taken_over = Some(TakeOver {
-                        x: std::mem::take(&mut x_poll),
-                        action,
-                        acted,
-                        state: poll.control_state,
-                    })
-                }
-                Err(e) => failure = Some(e),
-            }
-        };
-        horde.step_interruptible(None, &self.obs.sensors, false, &mut between)?;
-        self.c.carried += carried;
-        if let Some(e) = failure {
-            return Err(e);
-        }
+        horde.step_interruptible(None, &self.obs.sensors, false, &mut || {
+            poller.poll(env, controller.as_mut(), control_features.as_ref())
+        })?;
+        let taken_over = poller.finish(&mut self.c)?;
         self.learned(rec, t_learn);
         Ok(taken_over)
     }

@@ -136,31 +136,36 @@ impl Group {
         }
     }
 
-    /// Begins an episode at x_0 (at horde step `step`): folds any deferred
-    /// weight, resets the trace to e_0 = x_0 (alpha_0 x_0 for dutch traces)
-    /// and computes the predictions.
-    pub fn start(&mut self, x: &[u32], step: u64) {
+    /// Begins an episode at x_0 (at horde step `step`): cuts the trace to
+    /// e_0 = x_0 (alpha_0 x_0 for dutch traces) and computes the predictions,
+    /// block by block, calling `after_block` after each.
+    pub fn start(&mut self, x: &[u32], step: u64, after_block: &mut dyn FnMut()) {
         self.alpha_t = self.key.trace_step.map_or(0.0, |s| s.at(x.len()));
         let add = if self.trace_rule() == TraceRule::Dutch {
             self.alpha_t
         } else {
             1.0
         };
-        match &mut self.trace {
+        let plan = &mut self.plan;
+        let deferred = match &mut self.trace {
             Shared::Deferred { epochs, .. } => {
-                let plan = &mut self.plan;
                 epochs.restart(x, add, &mut plan.evict, &mut plan.cut, &mut plan.lazy);
-                for block in &mut self.blocks {
-                    block.writes_at(step, true);
-                    block.catch_up(&plan.evict);
-                    block.close_epoch(&plan.cut);
-                    block.catch_up(&plan.lazy);
-                }
+                true
             }
-            Shared::Direct { trace, .. } => trace.restart(x, add),
-        }
+            Shared::Direct { trace, .. } => {
+                trace.restart(x, add);
+                false
+            }
+        };
         for block in &mut self.blocks {
+            if deferred {
+                block.writes_at(step, true);
+                block.catch_up(&plan.evict);
+                block.close_epoch(&plan.cut);
+                block.catch_up(&plan.lazy);
+            }
             block.start(x, step);
+            after_block();
         }
     }
 

@@ -12,8 +12,20 @@ impl Horde {
     /// Under [`SensorPolicy::Skip`] an observation with a NaN or infinite
     /// reading is skipped, and the next finite one begins the episode.
     pub fn start(&mut self, observation: &[f64]) -> Result<()> {
+        self.start_interruptible(observation, &mut || {})
+    }
+
+    /// [`start`](Self::start) run block by block on this thread, calling
+    /// `between` after each block of demons (see
+    /// [`step_interruptible`](Self::step_interruptible)); the numbers are
+    /// those of `start`.
+    pub fn start_interruptible(
+        &mut self,
+        observation: &[f64],
+        between: &mut dyn FnMut(),
+    ) -> Result<()> {
         if !self.skip_nonfinite(observation)? {
-            self.restart(observation)?;
+            self.restart(observation, between)?;
         }
         self.observations += 1;
         Ok(())
@@ -34,15 +46,16 @@ impl Horde {
         Ok(true)
     }
 
-    fn restart(&mut self, observation: &[f64]) -> Result<()> {
+    fn restart(&mut self, observation: &[f64], between: &mut dyn FnMut()) -> Result<()> {
         self.stream.next(observation)?;
         self.stream.advance(observation);
         let x = &self.stream.x;
         for g in &mut self.groups {
-            g.start(&self.stream.cols, self.steps);
+            g.start(&self.stream.cols, self.steps, between);
         }
         for (_, d) in &mut self.custom {
             d.start(x, observation);
+            between();
         }
         for r in &mut self.rupee {
             r.start();
@@ -135,7 +148,10 @@ impl Horde {
             return Ok(());
         }
         if self.awaiting {
-            self.restart(observation)?;
+            match between {
+                Some(between) => self.restart(observation, between)?,
+                None => self.restart(observation, &mut || {})?,
+            }
             self.observations += 1;
             return Ok(());
         }

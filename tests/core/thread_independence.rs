@@ -183,3 +183,47 @@ fn a_timed_step_computes_what_a_step_computes_and_its_parts_add_up() {
         "{m:?}"
     );
 }
+
+/// An interruptible start and step call their hook once per block of demons
+/// (and once per user-written demon) and compute what `start` and `step` do,
+/// mid-stream as at an episode's end.
+#[test]
+fn interruptible_starts_and_steps_compute_what_plain_ones_do_calling_between_every_block() {
+    let specs = workload::demons(600, 3);
+    let build = || {
+        let features = workload::tile_coder();
+        let n = horde::features::FeatureMap::len(&features);
+        let mut b = Horde::builder(features).threads(2).block_demons(64);
+        for s in &specs {
+            b.add(s.clone()).unwrap();
+        }
+        b.add_custom(Box::new(PlainDemon::new(specs[0].clone(), n).unwrap()));
+        b.build().unwrap()
+    };
+    let (mut plain, mut hooked) = (build(), build());
+    let blocks: usize = plain.groups().iter().map(|g| g.demons.div_ceil(64)).sum();
+    assert!(
+        blocks > plain.groups().len(),
+        "some group has several blocks"
+    );
+    let mut sensors = Sensors::new(9);
+    for t in 0..240 {
+        let o = sensors.step().to_vec();
+        let mut calls = 0;
+        if t % 80 == 0 || t % 80 == 41 {
+            // A start at the stream's beginning, after a terminal step, and mid-episode.
+            plain.start(&o).unwrap();
+            hooked.start_interruptible(&o, &mut || calls += 1).unwrap();
+        } else {
+            let terminal = t % 80 == 79;
+            plain.step(&o, terminal).unwrap();
+            hooked
+                .step_interruptible(None, &o, terminal, &mut || calls += 1)
+                .unwrap();
+        }
+        assert_eq!(calls, blocks + 1, "step {t}");
+        let bits =
+            |h: &Horde| -> Vec<u64> { h.predictions().iter().map(|v| v.to_bits()).collect() };
+        assert_eq!(bits(&plain), bits(&hooked), "step {t}");
+    }
+}

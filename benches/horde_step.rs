@@ -1,13 +1,14 @@
 //! Criterion benchmarks of the `nexting` workload: tile coding one observation,
-//! one horde step per trace method, and one step at the sweep's sizes on one
-//! thread and on all; and one step of the experiments' arm load.
+//! one horde step per trace method and with the f16 store, and one step at
+//! the sweep's sizes on one thread and on all; and one step of the
+//! experiments' arm load.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use horde::bench::nexting_horde;
+use horde::bench::{nexting_horde, nexting_horde_stored};
 use horde::features::FeatureMap;
-use horde::horde::TraceMethod;
+use horde::horde::{TraceMethod, WeightStore};
 use horde::workload::{self, Sensors};
 
 fn observations(count: usize) -> Vec<Vec<f64>> {
@@ -34,12 +35,17 @@ fn horde_step(c: &mut Criterion) {
     let obs = observations(1024);
     let mut group = c.benchmark_group("horde_step_nexting_6156");
     group.sample_size(30);
-    for (name, method) in [
-        ("auto", TraceMethod::Auto),
-        ("deferred", TraceMethod::DEFERRED),
-        ("direct_exact", TraceMethod::Direct { threshold: 0.0 }),
+    for (name, method, store) in [
+        ("auto", TraceMethod::Auto, WeightStore::F32),
+        ("deferred", TraceMethod::DEFERRED, WeightStore::F32),
+        (
+            "direct_exact",
+            TraceMethod::Direct { threshold: 0.0 },
+            WeightStore::F32,
+        ),
+        ("auto_f16_store", TraceMethod::Auto, WeightStore::F16),
     ] {
-        let mut horde = nexting_horde(workload::DEMONS, 1, threads, method).unwrap();
+        let mut horde = nexting_horde_stored(workload::DEMONS, 1, threads, method, store).unwrap();
         horde.start(&obs[0]).unwrap();
         for o in &obs[1..200] {
             horde.step(o, false).unwrap();

@@ -241,9 +241,9 @@ impl HordeBuilder {
 
 /// Below this many weight updates per step the horde runs on the calling
 /// thread: waking the pool costs more than it saves. On the nexting workload
-/// 1,000 demons (457k updates, 0.18 ms) ran faster on one thread of two, 2,000
-/// demons faster on both.
-const PARALLEL_MIN_WORK: usize = 1 << 19;
+/// (Ice Lake, 2 vCPUs) 300 demons (137k updates) ran faster on one thread of
+/// two, 600 (274k) alike, and 1,000 (457k, 0.37 ms) 15-36% faster on both.
+const PARALLEL_MIN_WORK: usize = 1 << 18;
 
 impl Horde {
     /// Starts a builder over the shared feature construction.

@@ -174,6 +174,11 @@ pub fn nexting_horde_stored(
     Ok(horde)
 }
 
+/// The traces' nonzero entries are counted after every this many timed
+/// steps: a count reads every group's whole trace, which between every two
+/// steps would push their columns out of the caches.
+const NNZ_EVERY: usize = 16;
+
 /// Runs the bench.
 pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     if opts.demons == 0 || opts.steps == 0 {
@@ -219,7 +224,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let mut nnz = vec![0.0; groups.len()];
     let mut times = Vec::with_capacity(opts.steps);
     let total = Instant::now();
-    for _ in 0..opts.steps {
+    for step in 0..opts.steps {
         let o = sensors.step().to_vec();
         let t = Instant::now();
         horde.step(&o, false)?;
@@ -232,8 +237,10 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
                 exact_sq += x * x;
             }
         }
-        for (n, g) in nnz.iter_mut().zip(horde.groups()) {
-            *n += g.trace_nnz as f64;
+        if step % NNZ_EVERY == 0 {
+            for (n, g) in nnz.iter_mut().zip(horde.groups()) {
+                *n += g.trace_nnz as f64;
+            }
         }
     }
     let total = total.elapsed().as_secs_f64();
@@ -245,12 +252,13 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let active = horde.feature_map().max_active();
     let features = horde.features();
     let weight_bytes = features * opts.demons * bytes_per_weight(opts.store);
+    let samples = opts.steps.div_ceil(NNZ_EVERY) as f64;
     let trace_nnz_by_gamma: Vec<TraceSize> = groups
         .iter()
         .zip(&nnz)
         .map(|(g, &n)| TraceSize {
             gamma: g.gamma.unwrap_or(f64::NAN),
-            mean_nnz: n / opts.steps as f64,
+            mean_nnz: n / samples,
             method: g.method,
         })
         .collect();
@@ -258,7 +266,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let mean_trace_nnz = groups
         .iter()
         .zip(&nnz)
-        .map(|(g, &n)| n / opts.steps as f64 * g.demons as f64)
+        .map(|(g, &n)| n / samples * g.demons as f64)
         .sum::<f64>()
         / demons_total.max(1) as f64;
     let peak = peak_resident_bytes();

@@ -16,6 +16,7 @@ use crate::control::{ControlLearner, Transition};
 use crate::env::{AsyncEnv, Observation};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
+use crate::horde::Horde;
 
 /// Algorithm 1, SARSA: observe, choose, learn, act.
 pub(super) fn standard(
@@ -100,15 +101,32 @@ struct Poller {
 }
 
 impl Poller {
-    fn new(state: u32) -> Self {
-        Poller {
+    /// Runs `work` on the agent's horde with a poll between its blocks,
+    /// starting from control state `state`; returns what the polls saw.
+    fn around(
+        agent: &mut Agent,
+        env: &mut dyn AsyncEnv,
+        state: u32,
+        work: impl FnOnce(&mut Horde, &mut dyn FnMut()) -> Result<()>,
+    ) -> Result<Poller> {
+        let mut poller = Poller {
             state,
             poll: Observation::default(),
             x_poll: Vec::new(),
             taken_over: None,
             failure: None,
             carried: 0.0,
-        }
+        };
+        let Agent {
+            controller,
+            control_features,
+            horde,
+            ..
+        } = agent;
+        work(horde, &mut || {
+            poller.poll(env, controller.as_mut(), control_features.as_ref())
+        })?;
+        Ok(poller)
     }
 
     /// One poll, between two blocks of the horde's step.
@@ -181,16 +199,9 @@ impl<'a> Run<'a> {
     /// once, that decision replacing A_0.
     fn begin_interruptibly(agent: &'a mut Agent, env: &'a mut dyn AsyncEnv) -> Result<Run<'a>> {
         let mut run = Self::open(agent, env)?;
-        let mut poller = Poller::new(run.c.state);
-        let Agent {
-            controller,
-            control_features,
-            horde,
-            ..
-        } = &mut *run.agent;
-        let env = &mut *run.env;
-        horde.start_interruptible(&run.obs.sensors, &mut || {
-            poller.poll(env, controller.as_mut(), control_features.as_ref())
+        let sensors = &run.obs.sensors;
+        let poller = Poller::around(run.agent, run.env, run.c.state, |horde, between| {
+            horde.start_interruptible(sensors, between)
         })?;
         if let Some(t) = poller.finish(&mut run.c)? {
             run.c.x = t.x;
@@ -305,17 +316,13 @@ impl<'a> Run<'a> {
         reward: f64,
     ) -> Result<Option<TakeOver>> {
         let t_learn = self.learn_control(rec, reward)?;
-        let mut poller = Poller::new(self.obs.control_state);
-        let Agent {
-            controller,
-            control_features,
-            horde,
-            ..
-        } = &mut *self.agent;
-        let env = &mut *self.env;
-        horde.step_interruptible(None, &self.obs.sensors, false, &mut || {
-            poller.poll(env, controller.as_mut(), control_features.as_ref())
-        })?;
+        let sensors = &self.obs.sensors;
+        let poller = Poller::around(
+            self.agent,
+            self.env,
+            self.obs.control_state,
+            |horde, between| horde.step_interruptible(None, sensors, false, between),
+        )?;
         let taken_over = poller.finish(&mut self.c)?;
         self.learned(rec, t_learn);
         Ok(taken_over)

@@ -372,47 +372,40 @@ mod tests {
         let s: Vec<f64> = va.iter().map(|&x| f64::from(x)).collect();
         let rows: Vec<u32> = cols.iter().map(|_| rng.random_range(0..3)).collect();
         let r: Vec<f64> = (0..3 * len).map(|_| f64::from(lane(&mut rng))).collect();
+        // `kernel!(f, name(args))` calls `name::<true>` if f, else `name::<false>`.
+        macro_rules! kernel {
+            ($f:expr, $k:ident($($arg:expr),*)) => {
+                if $f { $k::<true>($($arg),*) } else { $k::<false>($($arg),*) }
+            };
+        }
         type Kernel<'a> = dyn Fn(bool, &mut [u16], &mut [u32], &mut [f32]) + 'a;
+        let (x, y) = ((&a[..], &va[..]), (&b[..], &vb[..]));
         let kernels: [(&str, Box<Kernel<'_>>); 4] = [
             (
                 "axpy",
                 Box::new(|f, w, bad, wide| {
-                    if f {
-                        axpy_impl::<true>(w, len, &cols, &a, &va, 7, bad, wide)
-                    } else {
-                        axpy_impl::<false>(w, len, &cols, &a, &va, 7, bad, wide)
-                    }
+                    kernel!(f, axpy_impl(w, len, &cols, &a, &va, 7, bad, wide))
                 }),
             ),
             (
                 "axpy2",
                 Box::new(|f, w, bad, wide| {
-                    let (x, y) = ((&a[..], &va[..]), (&b[..], &vb[..]));
-                    if f {
-                        axpy2_impl::<true>(w, len, &cols, x, y, 7, bad, wide)
-                    } else {
-                        axpy2_impl::<false>(w, len, &cols, x, y, 7, bad, wide)
-                    }
+                    kernel!(f, axpy2_impl(w, len, &cols, x, y, 7, bad, wide))
                 }),
             ),
             (
                 "fold",
                 Box::new(|f, w, bad, wide| {
-                    if f {
-                        fold_impl::<true>(w, len, &cols, &a64, &s, 7, bad, wide)
-                    } else {
-                        fold_impl::<false>(w, len, &cols, &a64, &s, 7, bad, wide)
-                    }
+                    kernel!(f, fold_impl(w, len, &cols, &a64, &s, 7, bad, wide))
                 }),
             ),
             (
                 "fold_rows",
                 Box::new(|f, w, bad, wide| {
-                    if f {
-                        fold_rows_impl::<true>(w, len, &cols, &a64, &rows, &r, 7, bad, wide)
-                    } else {
-                        fold_rows_impl::<false>(w, len, &cols, &a64, &rows, &r, 7, bad, wide)
-                    }
+                    kernel!(
+                        f,
+                        fold_rows_impl(w, len, &cols, &a64, &rows, &r, 7, bad, wide)
+                    )
                 }),
             ),
         ];
@@ -427,15 +420,11 @@ mod tests {
             assert!(out[0].1.contains(&1), "{name} marked no lane");
             assert_eq!(out[0], out[1], "{name}");
         }
-        let x: Vec<u32> = (0..features as u32).rev().collect();
+        let every: Vec<u32> = (0..features as u32).rev().collect();
         let mut sums = Vec::new();
         for f16c in [false, true] {
             let (mut acc, mut tmp) = (vec![0.0; len], vec![0.0; len]);
-            if f16c {
-                sum_columns_impl::<true>(&w0, len, &x, &mut acc, &mut tmp);
-            } else {
-                sum_columns_impl::<false>(&w0, len, &x, &mut acc, &mut tmp);
-            }
+            kernel!(f16c, sum_columns_impl(&w0, len, &every, &mut acc, &mut tmp));
             sums.push(acc.iter().map(|v| v.to_bits()).collect::<Vec<_>>());
         }
         assert_eq!(sums[0], sums[1]);

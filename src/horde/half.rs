@@ -63,15 +63,21 @@ fn update_column<const F16C: bool, T>(
     }
 }
 
+/// The first lanes of `n` that whole vectors of 8 cover (none off x86-64).
+#[inline(always)]
+fn whole_vectors(n: usize) -> usize {
+    if cfg!(target_arch = "x86_64") {
+        n / 8 * 8
+    } else {
+        0
+    }
+}
+
 /// `wide` = the f32 values of f16 bits `h` (F16C; exact).
 #[inline(always)]
 fn widen(h: &[u16], wide: &mut [f32]) {
     let n = h.len().min(wide.len());
-    let whole = if cfg!(target_arch = "x86_64") {
-        n / 8 * 8
-    } else {
-        0
-    };
+    let whole = whole_vectors(n);
     #[cfg(target_arch = "x86_64")]
     for k in (0..whole).step_by(8) {
         use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm256_cvtph_ps, _mm256_storeu_ps};
@@ -91,11 +97,7 @@ fn widen(h: &[u16], wide: &mut [f32]) {
 #[inline(always)]
 fn narrow(wide: &[f32], h: &mut [u16]) {
     let n = h.len().min(wide.len());
-    let whole = if cfg!(target_arch = "x86_64") {
-        n / 8 * 8
-    } else {
-        0
-    };
+    let whole = whole_vectors(n);
     #[cfg(target_arch = "x86_64")]
     for k in (0..whole).step_by(8) {
         use std::arch::x86_64::{
@@ -135,11 +137,7 @@ fn mark<T>(
 #[inline(always)]
 fn add_widened<const F16C: bool>(tmp: &mut [f32], h: &[u16]) {
     let n = h.len().min(tmp.len());
-    let whole = if F16C && cfg!(target_arch = "x86_64") {
-        n / 8 * 8
-    } else {
-        0
-    };
+    let whole = if F16C { whole_vectors(n) } else { 0 };
     #[cfg(target_arch = "x86_64")]
     for k in (0..whole).step_by(8) {
         use std::arch::x86_64::{

@@ -440,9 +440,18 @@ impl Block {
         }
     }
 
+    /// A deferred group's work before pass 1 (of a step or an episode's
+    /// start): the evicted columns, the cut's ring update, then the columns
+    /// brought into the open epoch.
+    pub(crate) fn enter_epoch(&mut self, plan: &super::trace::Plan) {
+        self.catch_up(&plan.evict);
+        self.close_epoch(&plan.cut);
+        self.catch_up(&plan.lazy);
+    }
+
     /// Closes the open epoch: R'_k += π(k, cur) S for the live epochs in
     /// `ring` (the closing one last, where R' = S), then S = 0.
-    pub(crate) fn close_epoch(&mut self, ring: &[(u32, f64)]) {
+    fn close_epoch(&mut self, ring: &[(u32, f64)]) {
         let len = self.len;
         let Some((&(last, _), older)) = ring.split_last() else {
             return;
@@ -470,9 +479,7 @@ impl Block {
         self.writes_at(input.step, false);
         let mut clock = input.clock();
         if deferred {
-            self.catch_up(&plan.evict);
-            self.close_epoch(&plan.cut);
-            self.catch_up(&plan.lazy);
+            self.enter_epoch(plan);
             self.freeze_bad(input.step);
             input.lap(&mut clock, |p| &p.epochs);
         }

@@ -160,9 +160,7 @@ impl Group {
         for block in &mut self.blocks {
             if deferred {
                 block.writes_at(step, true);
-                block.catch_up(&plan.evict);
-                block.close_epoch(&plan.cut);
-                block.catch_up(&plan.lazy);
+                block.enter_epoch(plan);
             }
             block.start(x, step);
             after_block();

@@ -148,10 +148,7 @@ impl Horde {
             return Ok(());
         }
         if self.awaiting {
-            match between {
-                Some(between) => self.restart(observation, between)?,
-                None => self.restart(observation, &mut || {})?,
-            }
+            self.restart(observation, between.unwrap_or(&mut || {}))?;
             self.observations += 1;
             return Ok(());
         }

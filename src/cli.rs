@@ -315,7 +315,7 @@ pub struct TaskArgs {
     /// The load's demon preset (default: the built-in demons/arm.toml).
     #[arg(long)]
     pub demons_file: Option<PathBuf>,
-    /// Trials per schedule (stop) or simulated participants (impact).
+    /// Trials, every schedule's episodes interleaved in each (stop), or simulated participants (impact).
     #[arg(long, allow_negative_numbers = true)]
     pub trials: Option<usize>,
     /// Episodes per trial (stop) or test episodes per condition and participant (impact).

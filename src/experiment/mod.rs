@@ -14,6 +14,7 @@ mod record;
 mod report;
 mod reproduce;
 mod stop;
+mod trial;
 mod unit;
 
 pub(crate) use calibrate::pick;

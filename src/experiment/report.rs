@@ -487,7 +487,7 @@ fn report(s: &Summary) -> String {
     );
     let _ = writeln!(
         r,
-        "Learning-step loads are real demon updates (`demons/arm.toml`, one thread), each load's horde built once with its weights resident and warmed by the same {} steps before every unit; each trial's schedules run in an order shuffled by its seed. \
+        "Learning-step loads are real demon updates (`demons/arm.toml`, one thread), each load's horde built once with its weights resident and warmed by the same {} steps before every unit; each trial runs its schedules' episodes interleaved, round by round in an order shuffled by its seed, each schedule with a learner and a task of its own. \
          Rewards were charged to the learners from the **{}** of the Emergency state; both readings of the same episodes are reported.\n",
         super::reproduce::WARM_STEPS,
         s.reward_reading.name()

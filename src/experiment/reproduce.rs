@@ -24,9 +24,10 @@ use super::protocol::Protocol;
 use super::record::{Place, rows};
 use super::report::{self, Summary};
 use super::stop::{flag_features, stop_trial};
+use super::trial::interleaved;
 use super::unit::{Experiment, Manifest, Recheck, RunDir, Shard, Unit, UnitId, trial_seed, units};
 use super::{Padded, arm_preset, build_load, calibrate_by, pick, time_steps};
-use crate::agent::{Agent, AgentParams};
+use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlParams, HardWired, SarsaLambda};
 use crate::env::{EMERGENCY, HallwayParams, HallwayWorld, MOVE, STOP};
@@ -145,7 +146,7 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
     if opts.calibrate_only {
         return Ok(Outcome::Calibrated);
     }
-    let all = units(&manifest.protocol, manifest.seed);
+    let all = units(&manifest.protocol);
     let done = dir.units()?;
     let todo: Vec<&UnitId> = all
         .iter()
@@ -227,7 +228,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path) -> Result<Summary> {
             found.insert(id, unit);
         }
     }
-    let all = units(&manifest.protocol, manifest.seed);
+    let all = units(&manifest.protocol);
     let missing: Vec<&UnitId> = all.iter().filter(|u| !found.contains_key(u)).collect();
     if let Some(m) = missing.first() {
         return Err(Error::invalid(
@@ -262,15 +263,16 @@ fn task_step(horde: Horde, p: &Protocol) -> Result<(f64, Horde)> {
         horde,
         AgentParams::default(),
     )?;
-    let eps = stop_trial(
+    let mut eps = stop_trial(
         &mut agent,
-        crate::schedule::Schedule::Standard,
+        &[crate::schedule::Schedule::Standard],
         CALIBRATION_EPISODES,
         0xca1,
         &p.arm,
         ControlParams::default(),
-        |_| {},
+        |_, _| {},
     )?;
+    let eps = eps.pop().expect("one schedule's episodes");
     let ms = crate::stats::median(
         eps.iter()
             .skip(1)
@@ -291,9 +293,9 @@ const CALIBRATION_EPISODES: usize = 3;
 /// Episodes of a unit that tick the progress bar.
 fn episodes_of(p: &Protocol, id: &UnitId) -> usize {
     match id.experiment {
-        Experiment::Exp1 => p.episodes,
+        Experiment::Exp1 => p.episodes * p.schedules.len(),
         Experiment::Exp2 => p.test_episodes * (p.schedules.len() + 1),
-        Experiment::Hallway => p.hallway_episodes,
+        Experiment::Hallway => p.hallway_episodes * p.schedules.len(),
     }
 }
 
@@ -395,25 +397,27 @@ impl Runner<'_> {
             episode: 0,
             scored: true,
         };
-        let episodes = match (id.experiment, id.schedule) {
-            (Experiment::Exp1, Some(schedule)) => {
+        let per_schedule = |eps: Vec<Vec<EpisodeRecord>>, scored: usize, reading| {
+            p.schedules
+                .iter()
+                .zip(&eps)
+                .flat_map(|(s, eps)| rows(place(s.name()), eps, scored, reading))
+                .collect::<Vec<_>>()
+        };
+        let episodes = match id.experiment {
+            Experiment::Exp1 => {
                 let eps = stop_trial(
                     &mut agent,
-                    schedule,
+                    &p.schedules,
                     p.episodes,
                     seed,
                     &p.arm,
                     control,
-                    |_| progress.tick(),
+                    |_, _| progress.tick(),
                 )?;
-                rows(
-                    place(schedule.name()),
-                    &eps,
-                    p.scored_last,
-                    Some(p.reward_reading()),
-                )
+                per_schedule(eps, p.scored_last, Some(p.reward_reading()))
             }
-            (Experiment::Exp2, _) => {
+            Experiment::Exp2 => {
                 let per = impact_participant(
                     &mut agent,
                     &p.schedules,
@@ -432,30 +436,30 @@ impl Runner<'_> {
                     })
                     .collect()
             }
-            (Experiment::Hallway, Some(schedule)) => {
-                agent.set_schedule(schedule);
-                agent.set_controller(Box::new(SarsaLambda::new(
-                    2,
-                    2,
-                    ControlParams {
-                        seed,
-                        ..p.hallway_control
-                    },
-                )?))?;
-                let task = HallwayParams {
+            Experiment::Hallway => {
+                let eps = interleaved(
+                    &mut agent,
+                    &p.schedules,
+                    p.hallway_episodes,
                     seed,
-                    ..p.hallway.clone()
-                };
-                let mut env = Padded::new(HallwayWorld::new(task, Clock::new())?, sensors);
-                let mut eps = Vec::with_capacity(p.hallway_episodes);
-                for _ in 0..p.hallway_episodes {
-                    eps.push(agent.run_episode(&mut env)?);
-                    progress.tick();
-                }
-                rows(place(schedule.name()), &eps, p.scored_last, None)
-            }
-            (_, None) => {
-                return Err(Error::invalid("unit", format!("{id} names no schedule")));
+                    |_| {
+                        let control = ControlParams {
+                            seed,
+                            ..p.hallway_control
+                        };
+                        Ok(Box::new(SarsaLambda::new(2, 2, control)?))
+                    },
+                    |_| {
+                        let task = HallwayParams {
+                            seed,
+                            ..p.hallway.clone()
+                        };
+                        let world = HallwayWorld::new(task, Clock::new())?;
+                        Ok(Box::new(Padded::new(world, sensors)))
+                    },
+                    |_, _| progress.tick(),
+                )?;
+                per_schedule(eps, p.scored_last, None)
             }
         };
         self.loaded = Some((id.load, agent.into_horde()));

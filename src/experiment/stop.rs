@@ -1,4 +1,4 @@
-//! Experiment 1: the emergency stop, trials of episodes per schedule.
+//! Experiment 1: the emergency stop, trials of every schedule's episodes interleaved.
 
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
@@ -11,6 +11,7 @@ use crate::schedule::Schedule;
 
 use super::build_load;
 use super::record::{self, EpisodeRow, Place, ScheduleSummary, summarise};
+use super::trial::interleaved;
 use super::unit::{Experiment, trial_seed};
 
 /// What `horde stop` runs.
@@ -20,7 +21,7 @@ pub struct StopOptions {
     pub schedules: Vec<Schedule>,
     /// Demons in the learning-step load.
     pub demons: usize,
-    /// Trials per schedule (a fresh control learner each).
+    /// Trials (a fresh control learner and task for every schedule in each).
     pub trials: usize,
     /// Episodes per trial.
     pub episodes: usize,
@@ -68,37 +69,40 @@ pub(super) fn flag_features(sensors: usize) -> OneHot {
     }
 }
 
-/// One trial of `schedule`: a fresh control learner and a fresh task, both
-/// seeded by `seed`, for `episodes` episodes; `progress` hears of each.
+/// One trial: every schedule of `schedules` with a fresh control learner
+/// and a fresh task, all seeded by `seed`, for `episodes` episodes each,
+/// interleaved round by round; `progress` hears of each episode. Returns
+/// each schedule's episodes.
 pub(crate) fn stop_trial(
     agent: &mut Agent,
-    schedule: Schedule,
+    schedules: &[Schedule],
     episodes: usize,
     seed: u64,
     task: &EmergencyStopParams,
     control: ControlParams,
-    mut progress: impl FnMut(&EpisodeRecord),
-) -> Result<Vec<EpisodeRecord>> {
-    agent.set_schedule(schedule);
-    agent.set_controller(Box::new(SarsaLambda::new(
-        2,
-        2,
-        ControlParams { seed, ..control },
-    )?))?;
-    let mut env = EmergencyStop::new(
-        EmergencyStopParams {
-            seed,
-            ..task.clone()
+    progress: impl FnMut(Schedule, &EpisodeRecord),
+) -> Result<Vec<Vec<EpisodeRecord>>> {
+    interleaved(
+        agent,
+        schedules,
+        episodes,
+        seed,
+        |_| {
+            Ok(Box::new(SarsaLambda::new(
+                2,
+                2,
+                ControlParams { seed, ..control },
+            )?))
         },
-        Clock::new(),
-    )?;
-    let mut out = Vec::with_capacity(episodes);
-    for _ in 0..episodes {
-        let e = agent.run_episode(&mut env)?;
-        progress(&e);
-        out.push(e);
-    }
-    Ok(out)
+        |_| {
+            let task = EmergencyStopParams {
+                seed,
+                ..task.clone()
+            };
+            Ok(Box::new(EmergencyStop::new(task, Clock::new())?))
+        },
+        progress,
+    )
 }
 
 /// Runs Experiment 1; `progress` hears of every finished episode.
@@ -115,22 +119,26 @@ pub fn run_stop(
         horde,
         opts.agent,
     )?;
+    let mut per_schedule = vec![Vec::new(); opts.schedules.len()];
+    for trial in 0..opts.trials {
+        let seed = trial_seed(opts.seed, Experiment::Exp1, trial);
+        let episodes = stop_trial(
+            &mut agent,
+            &opts.schedules,
+            opts.episodes,
+            seed,
+            &opts.task,
+            opts.control,
+            &mut progress,
+        )?;
+        for (all, eps) in per_schedule.iter_mut().zip(episodes) {
+            all.push(eps);
+        }
+    }
     let mut summaries = Vec::new();
-    let mut runs = Vec::new();
-    for &schedule in &opts.schedules {
-        let mut trials = Vec::new();
+    for (&schedule, trials) in opts.schedules.iter().zip(&per_schedule) {
         let mut rows = Vec::new();
-        for trial in 0..opts.trials {
-            let seed = trial_seed(opts.seed, Experiment::Exp1, trial);
-            let episodes = stop_trial(
-                &mut agent,
-                schedule,
-                opts.episodes,
-                seed,
-                &opts.task,
-                opts.control,
-                |e| progress(schedule, e),
-            )?;
+        for (trial, episodes) in trials.iter().enumerate() {
             let place = Place {
                 experiment: Experiment::Exp1,
                 target_ms: None,
@@ -142,19 +150,17 @@ pub fn run_stop(
             };
             rows.extend(record::rows(
                 place,
-                &episodes,
+                episodes,
                 opts.scored_last,
                 Some(opts.task.reward_from),
             ));
-            trials.push(episodes);
         }
         let refs: Vec<&EpisodeRow> = rows.iter().collect();
         summaries.push(summarise(schedule.name(), opts.demons, &refs));
-        runs.push((schedule, trials));
     }
     Ok(StopRun {
         summaries,
-        trials: runs,
+        trials: opts.schedules.iter().copied().zip(per_schedule).collect(),
     })
 }
 

@@ -1,7 +1,7 @@
 //! The units a reproduction is made of, and the run directory that keeps them.
 //!
-//! A unit is one experiment's trial at one load in one schedule (Experiment
-//! 2: one simulated participant, whose conditions interleave). Every unit is
+//! A unit is one experiment's trial at one load, every schedule's episodes
+//! interleaved in it (Experiment 2: one simulated participant). Every unit is
 //! seeded by its own identity, never by what ran before it, so a run split
 //! into shards deals the same onsets as one run. A finished unit is written
 //! at once to `units/<id>.json` (a temporary file renamed into place), so an
@@ -18,15 +18,11 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 use std::str::FromStr;
 
-use rand::SeedableRng;
-use rand::seq::SliceRandom;
-use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
 use super::record::EpisodeRow;
 use super::{Calibration, Protocol};
 use crate::error::{Error, Result};
-use crate::schedule::Schedule;
 
 /// The experiments of a reproduction.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -79,8 +75,6 @@ pub struct UnitId {
     pub load: usize,
     /// The trial (Experiment 2: the participant).
     pub trial: usize,
-    /// The schedule (Experiment 2: none, its conditions interleave).
-    pub schedule: Option<Schedule>,
 }
 
 impl fmt::Display for UnitId {
@@ -91,44 +85,33 @@ impl fmt::Display for UnitId {
             self.experiment.name(),
             self.load,
             self.trial
-        )?;
-        match self.schedule {
-            Some(s) => write!(f, "-{s}"),
-            None => Ok(()),
-        }
+        )
     }
 }
 
 /// Every unit of `protocol`, in the order a run takes them: Experiment 1
-/// load by load, each trial's schedules in an order shuffled by the trial's
-/// seed; Experiment 2's participants; Hallway World load by load likewise.
-pub fn units(protocol: &Protocol, seed: u64) -> Vec<UnitId> {
+/// load by load, trial by trial; Experiment 2's participants; Hallway World
+/// load by load likewise.
+pub fn units(protocol: &Protocol) -> Vec<UnitId> {
     let trials = |experiment, loads: &[usize], trials: usize| {
-        let mut out = Vec::new();
-        for &load in loads {
-            for trial in 0..trials {
-                let mut order = protocol.schedules.clone();
-                let mut rng =
-                    Xoshiro256PlusPlus::seed_from_u64(trial_seed(seed, experiment, trial) ^ 0x0bde);
-                order.shuffle(&mut rng);
-                out.extend(order.into_iter().map(|schedule| UnitId {
+        loads
+            .iter()
+            .flat_map(move |&load| {
+                (0..trials).map(move |trial| UnitId {
                     experiment,
                     load,
                     trial,
-                    schedule: Some(schedule),
-                }));
-            }
-        }
-        out
+                })
+            })
+            .collect::<Vec<_>>()
     };
     let every: Vec<usize> = (0..protocol.targets_ms.len()).collect();
     let mut out = trials(Experiment::Exp1, &every, protocol.trials);
-    out.extend((0..protocol.participants).map(|trial| UnitId {
-        experiment: Experiment::Exp2,
-        load: protocol.impact_load,
-        trial,
-        schedule: None,
-    }));
+    out.extend(trials(
+        Experiment::Exp2,
+        &[protocol.impact_load],
+        protocol.participants,
+    ));
     out.extend(trials(
         Experiment::Hallway,
         &protocol.hallway_loads,

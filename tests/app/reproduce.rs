@@ -97,7 +97,7 @@ fn two_shards_merged_hold_the_units_onsets_and_episodes_of_one_run() {
     else {
         panic!("the whole run completes");
     };
-    let expected = units(&manifest.protocol, manifest.seed);
+    let expected = units(&manifest.protocol);
     assert_eq!(one.units, expected.len());
 
     let shards: Vec<_> = (1..=2)
@@ -182,7 +182,7 @@ impl Progress for StopAfter {
 fn a_run_stopped_part_way_and_resumed_ends_with_every_unit_exactly_once() {
     let root = tempfile_dir("resume");
     let manifest = calibrated(&root);
-    let total = units(&manifest.protocol, manifest.seed).len();
+    let total = units(&manifest.protocol).len();
     let mut first = StopAfter {
         after: 3,
         seen: vec![],

@@ -1,9 +1,13 @@
 //! `horde bench`: the horde step on the `nexting` workload, timed and set
 //! against the machine's memory bandwidth and the plain per-demon reference.
 //!
-//! Every figure comes from one run of [`run`]: the step times, the bandwidth
-//! (measured with the same thread count on a buffer as large as the weights)
-//! and the baseline. This module measures; it asserts nothing.
+//! Every figure comes from one run of [`run`]: the step times, the memory
+//! floor (a pass that reads and writes back as many bytes as a step's active
+//! weights, with the same threads) and the baseline. The steps, the floor's
+//! passes and, in the sweep, the same horde's steps on one thread alternate
+//! in blocks of about a quarter of a second, so that every ratio compares figures taken in
+//! the same moments of a machine whose speed drifts with its neighbours'
+//! work. This module measures; it asserts nothing.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -38,6 +42,9 @@ pub struct BenchOptions {
     pub method: TraceMethod,
     /// The values the weights are held as (16-bit stores are emulated, for their error).
     pub store: WeightStore,
+    /// Also times the same horde's step kept on one thread, interleaved with
+    /// the others block by block (the sweep's speedup and one-thread bound).
+    pub one_thread_too: bool,
 }
 
 impl Default for BenchOptions {
@@ -51,6 +58,7 @@ impl Default for BenchOptions {
             baseline_steps: 10,
             method: TraceMethod::default(),
             store: WeightStore::F32,
+            one_thread_too: false,
         }
     }
 }
@@ -94,11 +102,13 @@ pub struct BenchReport {
     /// 8 m d (4 m d for the f16 store): every demon's weight of each active
     /// feature read once and written once.
     pub min_bytes_per_step: f64,
-    /// Read-modify-write bandwidth measured in this run, GB/s.
+    /// Read-modify-write bandwidth in this run, GB/s: `min_bytes_per_step`
+    /// over the median time of a pass that reads and writes back as many
+    /// bytes of a large buffer, the passes timed in blocks between the steps'.
     pub bandwidth_gbps: f64,
-    /// Bytes of the buffer the bandwidth was measured on.
+    /// Bytes of the buffer the floor's passes stream through.
     pub bandwidth_buffer_bytes: usize,
-    /// Median step time / (min_bytes_per_step / bandwidth): 1 is the memory floor.
+    /// Median step time / median floor pass (min_bytes_per_step / bandwidth): 1 is the memory floor.
     pub bound_ratio: f64,
     /// Steps per second of the plain per-demon reference on the same workload (0 if skipped).
     pub baseline_steps_per_s: f64,
@@ -114,14 +124,30 @@ pub struct BenchReport {
     /// runs on: the cost of handing the blocks to the threads (negative when
     /// the parallel step beats ideal scaling of the timed one, which reads clocks).
     pub dispatch_us: f64,
-    /// Peak resident memory of the process while the horde was built and run
-    /// (before the bandwidth buffer; Linux, 0 elsewhere).
+    /// Peak resident memory of the process while the horde was built and run,
+    /// less the floor's buffer (Linux, 0 elsewhere).
     pub peak_resident_bytes: u64,
     /// The values the weights were held as.
     pub store: WeightStore,
     /// For a truncating method or a 16-bit store, its predictions against the
     /// exact f32 horde's on the same stream (an exact twin run beside it, untimed).
     pub error_vs_exact: Option<ErrorVsExact>,
+    /// The same horde's step kept on one thread, timed in blocks between the
+    /// others (with `one_thread_too`).
+    pub one_thread: Option<OneThread>,
+}
+
+/// The step on one thread, and its floor on one thread, from the same run.
+#[derive(Clone, Debug, Serialize)]
+pub struct OneThread {
+    /// Steps per second.
+    pub steps_per_s: f64,
+    /// Median step time.
+    pub median_step_us: f64,
+    /// One thread's read-modify-write bandwidth, GB/s.
+    pub bandwidth_gbps: f64,
+    /// Median step / median floor pass, both on one thread.
+    pub bound_ratio: f64,
 }
 
 /// How far an approximate horde's predictions are from the exact ones.
@@ -212,9 +238,12 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     if let Some(e) = &mut exact {
         e.start(sensors.values())?;
     }
+    let mut warm = Vec::with_capacity(opts.warmup);
     for _ in 0..opts.warmup {
         let o = sensors.step();
+        let t = Instant::now();
         horde.step(o, false)?;
+        warm.push(t.elapsed().as_secs_f64());
         if let Some(e) = &mut exact {
             e.step(o, false)?;
         }
@@ -222,9 +251,25 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let (mut max_abs, mut sq, mut exact_sq) = (0.0f64, 0.0, 0.0);
     let groups = horde.groups();
     let mut nnz = vec![0.0; groups.len()];
-    let mut times = Vec::with_capacity(opts.steps);
-    let total = Instant::now();
-    for step in 0..opts.steps {
+    let active = horde.feature_map().max_active();
+    let features = horde.features();
+    let weight_bytes = features * opts.demons * bytes_per_weight(opts.store);
+    // The floor: a read-modify-write of as many bytes as a step's active
+    // weights, a new stretch of a buffer as large as the weights (up to
+    // FLOOR_BUFFER_MAX, far beyond any cache) each time.
+    let touched = bytes_per_weight(opts.store) * active * opts.demons;
+    let mut floor = Floor::new(opts.threads, weight_bytes.min(FLOOR_BUFFER_MAX), touched);
+    // Steps and floor passes alternate in blocks of about BLOCK_SECS, so that
+    // both meet the machine in the same moments (its speed drifts with the
+    // host's other work from one second to the next).
+    let estimate = crate::stats::median(warm.iter().copied());
+    let block = if estimate > 0.0 {
+        ((BLOCK_SECS / estimate) as usize).clamp(4, 4096)
+    } else {
+        8
+    };
+    let mut step = 0;
+    let mut timed = |horde: &mut Horde, times: &mut Vec<f64>| -> Result<()> {
         let o = sensors.step().to_vec();
         let t = Instant::now();
         horde.step(&o, false)?;
@@ -242,17 +287,44 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
                 *n += g.trace_nnz as f64;
             }
         }
+        step += 1;
+        Ok(())
+    };
+    let (mut times, mut times_one) = (Vec::new(), Vec::new());
+    let (mut floors, mut floors_one) = (Vec::new(), Vec::new());
+    while times.len() < opts.steps {
+        let b = block.min(opts.steps - times.len());
+        for _ in 0..b {
+            timed(&mut horde, &mut times)?;
+        }
+        floors.extend((0..b).map(|_| floor.pass(true)));
+        if opts.one_thread_too {
+            horde.set_single_threaded(true);
+            for _ in 0..b {
+                timed(&mut horde, &mut times_one)?;
+            }
+            horde.set_single_threaded(false);
+            floors_one.extend((0..b).map(|_| floor.pass(false)));
+        }
     }
-    let total = total.elapsed().as_secs_f64();
-    let steps_per_s = opts.steps as f64 / times.iter().sum::<f64>().max(f64::MIN_POSITIVE);
-    let _ = total;
+    let floor_bytes = floor.buf.len() * 4;
+    drop(floor);
+    let samples = step.div_ceil(NNZ_EVERY) as f64;
+    let rate = |t: &[f64]| t.len() as f64 / t.iter().sum::<f64>().max(f64::MIN_POSITIVE);
+    let steps_per_s = rate(&times);
     times.sort_by(f64::total_cmp);
     let median = crate::stats::quantile_sorted(&times, 0.5);
     let p99 = crate::stats::quantile_sorted(&times, 0.99);
-    let active = horde.feature_map().max_active();
-    let features = horde.features();
-    let weight_bytes = features * opts.demons * bytes_per_weight(opts.store);
-    let samples = opts.steps.div_ceil(NNZ_EVERY) as f64;
+    let floor_median = crate::stats::median(floors.iter().copied());
+    let one_thread = opts.one_thread_too.then(|| {
+        let floor = crate::stats::median(floors_one.iter().copied());
+        OneThread {
+            steps_per_s: rate(&times_one),
+            median_step_us: crate::stats::median(times_one.iter().copied()) * 1e6,
+            bandwidth_gbps: 2.0 * touched as f64 / floor / 1e9,
+            bound_ratio: crate::stats::median(times_one.iter().copied()) / floor,
+        }
+    });
     let trace_nnz_by_gamma: Vec<TraceSize> = groups
         .iter()
         .zip(&nnz)
@@ -269,7 +341,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         .map(|(g, &n)| n / samples * g.demons as f64)
         .sum::<f64>()
         / demons_total.max(1) as f64;
-    let peak = peak_resident_bytes();
+    // The floor's buffer was resident beside the horde: not the horde's.
+    let peak = peak_resident_bytes().saturating_sub(floor_bytes as u64);
     // Where a step goes: a separate pass of the same horde, timed part by part
     // on this thread; what the parallel step costs beyond dividing that by
     // the threads it runs on is the dispatch.
@@ -281,7 +354,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let dispatch_us = median * 1e6 - phases.total_us / horde.threads_in_step() as f64;
     drop(horde);
     drop(exact);
-    let samples = (opts.steps * opts.demons) as f64;
+    let samples = (step * opts.demons) as f64;
     let error_vs_exact = approximate.then(|| {
         let (rms, exact_rms) = ((sq / samples).sqrt(), (exact_sq / samples).sqrt());
         ErrorVsExact {
@@ -292,10 +365,9 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         }
     });
 
-    let buffer = weight_bytes.max(64 << 20);
-    let bandwidth = measure_bandwidth(opts.threads, buffer);
-    let min_bytes = 2.0 * (bytes_per_weight(opts.store) * active * opts.demons) as f64;
-    let bound_ratio = median / (min_bytes / (bandwidth * 1e9));
+    let min_bytes = 2.0 * touched as f64;
+    let bandwidth = min_bytes / floor_median / 1e9;
+    let bound_ratio = median / floor_median;
 
     let baseline_steps_per_s = if opts.baseline_steps > 0 {
         baseline(opts)?
@@ -316,7 +388,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         trace_nnz_by_gamma,
         min_bytes_per_step: min_bytes,
         bandwidth_gbps: bandwidth,
-        bandwidth_buffer_bytes: buffer,
+        bandwidth_buffer_bytes: weight_bytes.min(FLOOR_BUFFER_MAX),
         bound_ratio,
         baseline_steps_per_s,
         speedup_vs_baseline: if baseline_steps_per_s > 0.0 {
@@ -330,6 +402,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         error_vs_exact,
         phases,
         dispatch_us,
+        one_thread,
     })
 }
 
@@ -356,31 +429,66 @@ fn baseline(opts: &BenchOptions) -> Result<f64> {
     Ok(opts.baseline_steps as f64 / t.elapsed().as_secs_f64())
 }
 
-/// Read-modify-write bandwidth in GB/s (bytes read plus bytes written per
-/// second) over a `bytes`-long f32 buffer with `threads` threads; best of 5.
-pub fn measure_bandwidth(threads: usize, bytes: usize) -> f64 {
-    let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(threads.max(1))
-        .build()
-        .expect("a thread pool");
-    let len = bytes / 4;
-    pool.install(|| {
+/// Largest buffer the floor's passes stream through: far beyond any cache,
+/// so that each pass reads from memory as a large horde's step does.
+const FLOOR_BUFFER_MAX: usize = 1 << 30;
+
+/// Seconds of steps (or of floor passes) in a row before the other kind:
+/// well inside the seconds over which the machine's speed drifts, and long
+/// enough that the steps after a block of floor passes (which push the
+/// horde's columns out of the caches) are few among the block's (at 6,156
+/// demons on 2 threads, blocks of 20 ms cost a quarter of the steps/s).
+const BLOCK_SECS: f64 = 0.25;
+
+/// The memory floor, timed: each pass reads and writes back `touched` bytes
+/// (a step's active weights), a new stretch of a larger buffer each time.
+struct Floor {
+    buf: crate::horde::Columns<f32>,
+    window: usize,
+    at: usize,
+    pool: rayon::ThreadPool,
+}
+
+impl Floor {
+    fn new(threads: usize, buffer_bytes: usize, touched: usize) -> Self {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads.max(1))
+            .build()
+            .expect("a thread pool");
+        let window = (touched / 4).max(1);
         // The same storage as the weights (2 MiB pages where offered).
-        let mut buf = crate::horde::Columns::<f32>::zeroed(len);
-        buf.par_chunks_mut(1 << 16).for_each(|c| c.fill(1.0));
-        let mut best = f64::INFINITY;
-        for _ in 0..5 {
-            let t = Instant::now();
-            buf.par_chunks_mut(1 << 16).for_each(|c| {
-                for x in c.iter_mut() {
-                    *x = *x * 0.999 + 0.001;
-                }
-            });
-            black_box(&buf);
-            best = best.min(t.elapsed().as_secs_f64());
+        let mut buf = crate::horde::Columns::<f32>::zeroed((buffer_bytes / 4).max(window));
+        pool.install(|| buf.par_chunks_mut(1 << 16).for_each(|c| c.fill(1.0)));
+        Floor {
+            buf,
+            window,
+            at: 0,
+            pool,
         }
-        (len * 8) as f64 / best / 1e9
-    })
+    }
+
+    /// Seconds one pass takes on the pool (`parallel`) or on this thread.
+    fn pass(&mut self, parallel: bool) -> f64 {
+        if self.at + self.window > self.buf.len() {
+            self.at = 0;
+        }
+        let w = &mut self.buf[self.at..self.at + self.window];
+        self.at += self.window;
+        let rmw = |c: &mut [f32]| {
+            for x in c.iter_mut() {
+                *x = *x * 0.999 + 0.001;
+            }
+        };
+        let t = Instant::now();
+        if parallel {
+            self.pool
+                .install(|| w.par_chunks_mut(1 << 14).for_each(rmw));
+        } else {
+            rmw(w);
+        }
+        black_box(&w);
+        t.elapsed().as_secs_f64()
+    }
 }
 
 impl BenchReport {
@@ -442,6 +550,21 @@ impl BenchReport {
             "bound ratio",
             format!("{:.2} (1 = memory floor)", self.bound_ratio),
         );
+        if let Some(one) = &self.one_thread {
+            row(
+                &mut s,
+                "one thread",
+                format!(
+                    "{:.1} steps/s, median {:.1} us, bound ratio {:.2} ({:.1} GB/s); speedup {:.2}, the floor's {:.2}",
+                    one.steps_per_s,
+                    one.median_step_us,
+                    one.bound_ratio,
+                    one.bandwidth_gbps,
+                    self.steps_per_s / one.steps_per_s,
+                    self.bandwidth_gbps / one.bandwidth_gbps
+                ),
+            );
+        }
         let p = &self.phases;
         row(
             &mut s,
@@ -512,6 +635,9 @@ pub struct SweepRow {
     pub peak_memory_ratio: f64,
     /// Steps per second on all threads divided by those on one.
     pub speedup_over_one_thread: f64,
+    /// The floor's bandwidth on all threads over one thread's: the speedup a
+    /// step at the floor on both would have.
+    pub floor_speedup_over_one_thread: f64,
     /// Where a step goes on one thread, mean microseconds.
     pub phases: crate::horde::PhaseMeans,
 }
@@ -521,7 +647,7 @@ pub struct SweepRow {
 pub struct SkippedPoint {
     /// Demons.
     pub demons: usize,
-    /// Bytes its weights (and a bandwidth buffer as large) would need.
+    /// Bytes its weights and the floor's buffer would need.
     pub needs_bytes: u64,
     /// Bytes of memory available.
     pub available_bytes: u64,
@@ -538,6 +664,9 @@ pub struct SweepGoals {
     pub updates_spread: f64,
     /// The smallest all-threads over one-thread speedup from 10,000 demons up (goal: at least 1.8 on 2 threads).
     pub speedup_min: f64,
+    /// The smallest speedup of the floor itself from 10,000 demons up: what
+    /// the step's speedup would be at the floor on both thread counts.
+    pub floor_speedup_min: f64,
     /// Steps per second at 1,000 demons, all threads.
     pub steps_per_s_1000: f64,
 }
@@ -560,15 +689,17 @@ pub struct Sweep {
 /// The demon counts of the sweep.
 pub const SWEEP_DEMONS: [usize; 5] = [1_000, 10_000, 100_000, 400_000, 1_000_000];
 
-/// The bench over 1,000 to 1,000,000 demons (those whose weights fit), on all threads and on one.
+/// The bench over 1,000 to 1,000,000 demons (those whose weights fit), each
+/// horde's step on all threads and on one interleaved block by block.
 pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
     let per_demon = (crate::features::FeatureMap::len(&workload::tile_coder()) * 4) as u64;
     let avail = crate::system::available_memory().unwrap_or(u64::MAX);
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
     for demons in SWEEP_DEMONS {
-        // The weights plus a bandwidth buffer of the same size.
-        let needs_bytes = 2 * per_demon * demons as u64;
+        // The weights plus the floor's buffer.
+        let weights = per_demon * demons as u64;
+        let needs_bytes = weights + weights.min(FLOOR_BUFFER_MAX as u64);
         if crate::system::weights_fit(Some(needs_bytes)).is_err() {
             skipped.push(SkippedPoint {
                 demons,
@@ -578,18 +709,15 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             continue;
         }
         let steps = (2_000_000_000 / (demons * 457)).clamp(20, opts.steps);
-        let run = |threads| {
-            run(&BenchOptions {
-                demons,
-                steps,
-                warmup: steps.min(opts.warmup),
-                threads,
-                baseline_steps: 0,
-                ..opts.clone()
-            })
-        };
-        let all = run(opts.threads)?;
-        let one = run(1)?;
+        let all = run(&BenchOptions {
+            demons,
+            steps,
+            warmup: steps.min(opts.warmup),
+            baseline_steps: 0,
+            one_thread_too: true,
+            ..opts.clone()
+        })?;
+        let one = all.one_thread.clone().expect("timed on one thread too");
         rows.push(SweepRow {
             demons,
             steps_per_s: all.steps_per_s,
@@ -599,7 +727,8 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             bound_ratio_one_thread: one.bound_ratio,
             peak_memory_ratio: all.peak_resident_bytes as f64 / all.weight_bytes as f64,
             speedup_over_one_thread: all.steps_per_s / one.steps_per_s,
-            phases: one.phases,
+            floor_speedup_over_one_thread: all.bandwidth_gbps / one.bandwidth_gbps,
+            phases: all.phases,
         });
     }
     let fixed = run(&BenchOptions {
@@ -628,6 +757,11 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             .filter(|r| r.demons >= 10_000)
             .map(|r| r.speedup_over_one_thread)
             .fold(f64::INFINITY, f64::min),
+        floor_speedup_min: rows
+            .iter()
+            .filter(|r| r.demons >= 10_000)
+            .map(|r| r.floor_speedup_over_one_thread)
+            .fold(f64::INFINITY, f64::min),
         steps_per_s_1000: rows
             .iter()
             .find(|r| r.demons == 1_000)
@@ -644,12 +778,20 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
 /// The sweep as a readable table.
 pub fn sweep_table(sweep: &Sweep) -> String {
     let mut s = format!(
-        "{:>9} {:>11} {:>11} {:>12} {:>8} {:>8} {:>10} {:>9}\n",
-        "demons", "steps/s", "1 thread", "updates/s", "bound", "bound 1", "peak/w", "speedup"
+        "{:>9} {:>11} {:>11} {:>12} {:>8} {:>8} {:>10} {:>9} {:>9}\n",
+        "demons",
+        "steps/s",
+        "1 thread",
+        "updates/s",
+        "bound",
+        "bound 1",
+        "peak/w",
+        "speedup",
+        "floor sp"
     );
     for r in &sweep.rows {
         s.push_str(&format!(
-            "{:>9} {:>11.1} {:>11.1} {:>12.3e} {:>8.2} {:>8.2} {:>10.2} {:>9.2}\n",
+            "{:>9} {:>11.1} {:>11.1} {:>12.3e} {:>8.2} {:>8.2} {:>10.2} {:>9.2} {:>9.2}\n",
             r.demons,
             r.steps_per_s,
             r.steps_per_s_one_thread,
@@ -657,7 +799,8 @@ pub fn sweep_table(sweep: &Sweep) -> String {
             r.bound_ratio,
             r.bound_ratio_one_thread,
             r.peak_memory_ratio,
-            r.speedup_over_one_thread
+            r.speedup_over_one_thread,
+            r.floor_speedup_over_one_thread
         ));
     }
     for k in &sweep.skipped {
@@ -670,8 +813,13 @@ pub fn sweep_table(sweep: &Sweep) -> String {
     }
     let g = &sweep.goals;
     s.push_str(&format!(
-        "fixed step cost {:.1} us; 10k-400k: bound ratio at most {:.2} (1 thread {:.2}), updates/s within {:.2}x, speedup at least {:.2}\n",
-        sweep.fixed_step_us, g.bound_ratio_max, g.bound_ratio_max_one_thread, g.updates_spread, g.speedup_min
+        "fixed step cost {:.1} us; 10k-400k: bound ratio at most {:.2} (1 thread {:.2}), updates/s within {:.2}x, speedup at least {:.2} (the floor's {:.2})\n",
+        sweep.fixed_step_us,
+        g.bound_ratio_max,
+        g.bound_ratio_max_one_thread,
+        g.updates_spread,
+        g.speedup_min,
+        g.floor_speedup_min
     ));
     s
 }

@@ -393,6 +393,10 @@ pub struct BenchArgs {
     /// A table over 1,000, 10,000, 100,000 and 400,000 demons (or the largest that fits).
     #[arg(long)]
     pub sweep: bool,
+    /// Also time the same horde's step kept on one thread, in blocks between
+    /// the others' (the speedup and one thread's bound ratio from one run).
+    #[arg(long)]
+    pub one_thread_too: bool,
 }
 
 /// What an argument vector asks for.

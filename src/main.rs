@@ -152,6 +152,7 @@ fn run(command: Command) -> horde::Result<()> {
                 baseline_steps: a.baseline_steps,
                 method,
                 store: horde::horde::WeightStore::parse(&a.store)?,
+                one_thread_too: a.one_thread_too,
             };
             if a.sweep {
                 let sweep = bench::sweep(&opts)?;

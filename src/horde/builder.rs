@@ -152,6 +152,7 @@ impl HordeBuilder {
             predictions: vec![0.0; self.count],
             parallel: work >= PARALLEL_MIN_WORK
                 && pool.as_ref().is_none_or(|p| p.current_num_threads() > 1),
+            single_threaded: false,
             pool,
             steps: 0,
             ude_rate: self.ude_rate,

@@ -141,7 +141,10 @@ pub struct Horde {
     names: Vec<String>,
     predictions: Vec<f64>,
     pool: Option<rayon::ThreadPool>,
+    /// Whether the horde is large enough to pay for its pool.
     parallel: bool,
+    /// Steps kept on the calling thread whatever the size ([`Horde::set_single_threaded`]).
+    single_threaded: bool,
     steps: u64,
     ude_rate: f64,
     /// Actions of the control demons (0 if there are none).
@@ -206,12 +209,23 @@ impl Horde {
     /// Threads a step runs its blocks on: 1 when the horde is too small to pay
     /// for waking a pool, else the pool's.
     pub fn threads_in_step(&self) -> usize {
-        if !self.parallel {
+        if !self.runs_parallel() {
             return 1;
         }
         self.pool
             .as_ref()
             .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+    }
+
+    /// Keeps the steps on the calling thread (`true`), or lets them run on the
+    /// pool again where the horde is large enough (`false`, as built). The
+    /// results are the same bits either way; what differs is the time.
+    pub fn set_single_threaded(&mut self, single: bool) {
+        self.single_threaded = single;
+    }
+
+    fn runs_parallel(&self) -> bool {
+        self.parallel && !self.single_threaded
     }
 
     /// Faults every page of the weights in (a write to each), so that the

@@ -248,6 +248,7 @@ impl Horde {
             terminal,
             taken,
         };
+        let parallel = self.runs_parallel();
         let (groups, custom, signals) = (&mut self.groups, &mut self.custom, &self.signals);
         if let Some(phases) = phases {
             for (g, &sig) in groups.iter_mut().zip(signals) {
@@ -274,7 +275,7 @@ impl Horde {
                 d.update(&experience);
                 between();
             }
-        } else if self.parallel {
+        } else if parallel {
             let mut run = || {
                 rayon::join(
                     || {

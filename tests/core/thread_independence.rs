@@ -10,6 +10,16 @@ fn run(threads: usize, method: TraceMethod) -> (Vec<u64>, Vec<u64>) {
 }
 
 fn run_stored(threads: usize, method: TraceMethod, store: WeightStore) -> (Vec<u64>, Vec<u64>) {
+    run_with(threads, method, store, |_, _| {})
+}
+
+/// 300 steps of a 2,400-demon horde; `before(horde, t)` runs before step `t`.
+fn run_with(
+    threads: usize,
+    method: TraceMethod,
+    store: WeightStore,
+    mut before: impl FnMut(&mut Horde, usize),
+) -> (Vec<u64>, Vec<u64>) {
     let specs = workload::demons(2_400, 3);
     let features = workload::tile_coder();
     let n = horde::features::FeatureMap::len(&features);
@@ -29,6 +39,7 @@ fn run_stored(threads: usize, method: TraceMethod, store: WeightStore) -> (Vec<u
     let mut sensors = Sensors::new(5);
     h.start(sensors.values()).unwrap();
     for t in 0..300 {
+        before(&mut h, t);
         h.step(sensors.step(), t % 97 == 96).unwrap();
     }
     let predictions = h.predictions().iter().map(|v| v.to_bits()).collect();
@@ -46,6 +57,22 @@ fn deferred_traces_are_bit_identical_on_one_and_two_threads() {
     let two = run(2, TraceMethod::default());
     assert!(one.0 == two.0, "predictions differ between 1 and 2 threads");
     assert!(one.1 == two.1, "weights differ between 1 and 2 threads");
+}
+
+#[test]
+fn a_horde_kept_on_one_thread_now_and_then_computes_what_it_computes_on_either() {
+    let one = run(1, TraceMethod::default());
+    let mut kept = Vec::new();
+    let switched = run_with(2, TraceMethod::default(), WeightStore::F32, |h, t| {
+        h.set_single_threaded(t % 20 < 10);
+        kept.push(h.threads_in_step());
+    });
+    assert!(
+        one == switched,
+        "keeping the steps on one thread changed a number"
+    );
+    assert_eq!(kept[..10], [1; 10]);
+    assert_eq!(kept[10..20], [2; 10], "the pool runs the steps again");
 }
 
 #[test]

@@ -59,12 +59,25 @@ pub struct Protocol {
     /// (one wall observation stands for below the opening, above it and at
     /// the wall, and a greedy learner settles on whichever it saw last).
     pub hallway_control: ControlParams,
+    /// Episodes of Experiment 1's task each calibration measurement runs,
+    /// the first not counted: a longer measure averages more of the
+    /// machine's drift from one second to the next (the paper-sized
+    /// protocols, whose units run for many minutes, afford 12; quick 3).
+    #[serde(default = "short_measure")]
+    pub calibration_episodes: usize,
+}
+
+fn short_measure() -> usize {
+    3
 }
 
 /// Observation and action records kept per episode: an unloaded agent cycles
 /// every microsecond, and the onset, the first observation of it and the
 /// response are kept whatever the limit.
 const RECORDS: usize = 1024;
+
+/// Calibration episodes of the paper-sized protocols.
+const LONG_MEASURE: usize = 12;
 
 impl Protocol {
     /// The default level: the paper's scoring with few trials, in minutes.
@@ -101,6 +114,7 @@ impl Protocol {
                 ..ControlParams::default()
             }
             .with_policy(Policy::EpsilonGreedy(0.05)),
+            calibration_episodes: short_measure(),
         }
     }
 
@@ -112,6 +126,7 @@ impl Protocol {
             participants: 4,
             hallway_loads: vec![1, 2, 3, 4],
             hallway_trials: 5,
+            calibration_episodes: LONG_MEASURE,
             ..Protocol::quick()
         }
     }
@@ -180,6 +195,15 @@ impl Protocol {
         if self.schedules.is_empty() {
             return Err(Error::invalid("schedules", "none to compare"));
         }
+        if self.calibration_episodes < 2 {
+            return Err(Error::invalid(
+                "calibration_episodes",
+                format!(
+                    "{} leaves no episode to measure after the first",
+                    self.calibration_episodes
+                ),
+            ));
+        }
         if self.scored_last == 0 || self.scored_last > self.episodes.min(self.hallway_episodes) {
             return Err(Error::invalid(
                 "scored_last",
@@ -235,5 +259,16 @@ mod tests {
         assert_eq!(Protocol::paper().participants, 4);
         assert_eq!(Protocol::full().targets_ms[4], 500.0);
         assert!(Protocol::level("fast").is_err());
+        let one = Protocol {
+            calibration_episodes: 1,
+            ..Protocol::quick()
+        };
+        let e = one.validate().unwrap_err().to_string();
+        assert!(e.contains("calibration_episodes"), "{e}");
+        // A manifest written before the field existed reads as the short measure.
+        let mut old = serde_json::to_value(Protocol::paper()).unwrap();
+        old.as_object_mut().unwrap().remove("calibration_episodes");
+        let old: Protocol = serde_json::from_value(old).unwrap();
+        assert_eq!(old.calibration_episodes, 3);
     }
 }

@@ -266,7 +266,7 @@ fn task_step(horde: Horde, p: &Protocol) -> Result<(f64, Horde)> {
     let mut eps = stop_trial(
         &mut agent,
         &[crate::schedule::Schedule::Standard],
-        CALIBRATION_EPISODES,
+        p.calibration_episodes,
         0xca1,
         &p.arm,
         ControlParams::default(),
@@ -286,9 +286,6 @@ fn task_step(horde: Horde, p: &Protocol) -> Result<(f64, Horde)> {
 /// How far (relative) a load's step may be from its target when a run
 /// first builds it before its count is picked again.
 const RECHECK_TOLERANCE: f64 = 0.05;
-
-/// Episodes of Experiment 1's task each calibration measurement runs.
-const CALIBRATION_EPISODES: usize = 3;
 
 /// Episodes of a unit that tick the progress bar.
 fn episodes_of(p: &Protocol, id: &UnitId) -> usize {

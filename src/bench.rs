@@ -315,14 +315,16 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     times.sort_by(f64::total_cmp);
     let median = crate::stats::quantile_sorted(&times, 0.5);
     let p99 = crate::stats::quantile_sorted(&times, 0.99);
+    let min_bytes = 2.0 * touched as f64;
     let floor_median = crate::stats::median(floors.iter().copied());
     let one_thread = opts.one_thread_too.then(|| {
         let floor = crate::stats::median(floors_one.iter().copied());
+        let step = crate::stats::median(times_one.iter().copied());
         OneThread {
             steps_per_s: rate(&times_one),
-            median_step_us: crate::stats::median(times_one.iter().copied()) * 1e6,
-            bandwidth_gbps: 2.0 * touched as f64 / floor / 1e9,
-            bound_ratio: crate::stats::median(times_one.iter().copied()) / floor,
+            median_step_us: step * 1e6,
+            bandwidth_gbps: min_bytes / floor / 1e9,
+            bound_ratio: step / floor,
         }
     });
     let trace_nnz_by_gamma: Vec<TraceSize> = groups
@@ -365,7 +367,6 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         }
     });
 
-    let min_bytes = 2.0 * touched as f64;
     let bandwidth = min_bytes / floor_median / 1e9;
     let bound_ratio = median / floor_median;
 
@@ -388,7 +389,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         trace_nnz_by_gamma,
         min_bytes_per_step: min_bytes,
         bandwidth_gbps: bandwidth,
-        bandwidth_buffer_bytes: weight_bytes.min(FLOOR_BUFFER_MAX),
+        bandwidth_buffer_bytes: floor_bytes,
         bound_ratio,
         baseline_steps_per_s,
         speedup_vs_baseline: if baseline_steps_per_s > 0.0 {

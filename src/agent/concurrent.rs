@@ -104,7 +104,9 @@ impl Mailbox {
     }
 }
 
-/// The horde's side: learn from every message until the actor closes the queue.
+/// The horde's side: learn from every message until the actor closes the
+/// queue. Returns the transitions learned, each one's lag, and the times of
+/// the steps before the terminal one.
 fn learn(
     horde: &mut Horde,
     mailbox: &Mailbox,
@@ -125,7 +127,11 @@ fn learn(
         match r {
             Ok(()) if !m.start => {
                 learned += 1;
-                steps.push(t.elapsed().as_secs_f64() * 1e6);
+                // The terminal step runs after the episode has ended, as in
+                // the sequential schedules, whose step medians leave it out too.
+                if !m.terminal {
+                    steps.push(t.elapsed().as_secs_f64() * 1e6);
+                }
                 lags.push(now().micros_since(m.observed));
             }
             Ok(()) => {}
@@ -268,5 +274,52 @@ impl EnvClock {
 
     fn now(&self) -> Time {
         self.at_origin + self.origin.elapsed()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::experiment::build_load;
+    use crate::preset::Preset;
+
+    fn message(start: bool, terminal: bool, sensors: usize) -> Message {
+        Message {
+            sensors: vec![0.5; sensors],
+            observed: Time::ZERO,
+            start,
+            terminal,
+        }
+    }
+
+    #[test]
+    fn the_horde_thread_times_every_step_but_the_terminal_one() {
+        let preset = Preset::built_in("arm").expect("the arm preset");
+        let mut horde = build_load(&preset, 4, 1).expect("a small load");
+        let sensors = preset.sensors.len();
+        let mailbox = Mailbox::new(8);
+        let (learned, lags, steps) = std::thread::scope(|scope| {
+            let worker = scope.spawn(|| learn(&mut horde, &mailbox, || Time::ZERO));
+            let phases = [(true, false), (false, false), (false, false), (false, true)];
+            for (start, terminal) in phases {
+                // One message queued at a time, so that none is coalesced.
+                while !mailbox.queue.lock().expect("lock").items.is_empty() {
+                    std::thread::yield_now();
+                }
+                mailbox.push(message(start, terminal, sensors));
+            }
+            mailbox.close();
+            worker.join().expect("the horde thread").expect("learns")
+        });
+        assert_eq!(
+            learned, 3,
+            "the start learns nothing; the two steps and the terminal one do"
+        );
+        assert_eq!(lags.len(), 3);
+        assert_eq!(
+            steps.len(),
+            2,
+            "the terminal step is left out of the step times"
+        );
     }
 }

@@ -106,7 +106,8 @@ pub struct HordeLag {
     pub skipped: u64,
     /// Median microseconds from an observation to the end of the horde's step on it.
     pub lag_us_median: f64,
-    /// Median microseconds of the horde's steps.
+    /// Median microseconds of the horde's steps, the terminal one left out
+    /// (it runs after the episode's end in every schedule).
     pub step_us_median: f64,
 }
 
@@ -134,7 +135,10 @@ pub struct EpisodeRecord {
 }
 
 impl EpisodeRecord {
-    /// Median microseconds of the learning steps of this episode's cycles.
+    /// Median microseconds of this episode's learning steps before its
+    /// terminal one, which every schedule runs after the episode's end (and
+    /// which costs more: it folds the ended trace).
+    /// NaN when the episode learned no such step.
     pub fn learning_step_us_median(&self) -> f64 {
         if self.schedule == Schedule::Concurrent {
             return self.lag.step_us_median;

@@ -75,7 +75,10 @@ impl HordeBuilder {
         self
     }
 
-    /// Demons per block (default: sized so a block's active columns fit in cache).
+    /// The most demons a block holds; a group is split into blocks of
+    /// lengths within one of each other (default: sized by the feature map so
+    /// that a block's active columns stay in the last-level cache). Results do not depend on it; a checkpoint loads
+    /// only into a horde with the same blocks.
     pub fn block_demons(mut self, n: usize) -> Self {
         self.block_demons = Some(n);
         self
@@ -267,11 +270,16 @@ impl Horde {
 
 /// Demons per block for `features` columns with at most `max_active` active:
 /// pass 1 reads a block's active columns and pass 2 writes them again, so
-/// they (max_active * len * 4 bytes) are kept within about 512 KiB of cache;
-/// a block of a megabyte or more is then sized to fill whole 2 MiB pages
-/// (see [`Columns`](super::Columns)), a multiple of 16 demons.
+/// they (max_active * len * 4 bytes) are kept within about 2 MiB, which the
+/// last-level cache holds between the two passes, while each column's run
+/// (4 * len bytes) is long enough for the memory system to stream it; a
+/// block of a megabyte or more is then sized to fill whole 2 MiB pages (see
+/// [`Columns`](super::Columns)), a multiple of 16 demons. Blocks of active
+/// columns within 512 KiB (a core's L2) took 6 to 22% longer per step on
+/// nexting from 6,156 to 400,000 demons on a Zen 3 EPYC: short runs stream
+/// worse than L3 serves pass 2.
 pub(crate) fn block_len(features: usize, max_active: usize) -> usize {
-    let len = ((512 << 10) / (4 * max_active.max(1))).clamp(16, 4096);
+    let len = ((2 << 20) / (4 * max_active.max(1))).clamp(16, 4096);
     let bytes = |len: usize| 4 * features * len;
     if bytes(len) < 1 << 20 {
         return (len / 16 * 16).max(16);
@@ -314,12 +322,6 @@ fn group(
                 members.push(Vec::new());
                 keys.len() - 1
             });
-        let k = members[g].len();
-        slots[id] = Slot::Batched {
-            group: g,
-            block: k / block_len,
-            slot: k % block_len,
-        };
         names[id] = spec.name;
         members[g].push(Member {
             id,
@@ -331,7 +333,33 @@ fn group(
     }
     keys.into_iter()
         .zip(members)
-        .map(|(key, m)| Group::new(key, method, features, m, block_len, store))
+        .enumerate()
+        .map(|(g, (key, m))| {
+            let lens = balanced(m.len(), block_len);
+            let mut at = 0;
+            for (block, &len) in lens.iter().enumerate() {
+                for (slot, member) in m[at..at + len].iter().enumerate() {
+                    slots[member.id] = Slot::Batched {
+                        group: g,
+                        block,
+                        slot,
+                    };
+                }
+                at += len;
+            }
+            Group::new(key, method, features, m, &lens, store)
+        })
+        .collect()
+}
+
+/// Block lengths that split `n` demons into as few blocks of at most `most`
+/// as they can, their lengths within one of each other: no block is left
+/// with a few demons (a group of 1,026 in blocks of 1,024 is two of 513, not
+/// one of 1,024 and one of 2).
+fn balanced(n: usize, most: usize) -> Vec<usize> {
+    let blocks = n.div_ceil(most.max(1)).max(1);
+    (0..blocks)
+        .map(|b| n / blocks + usize::from(b < n % blocks))
         .collect()
 }
 
@@ -402,17 +430,22 @@ fn monitor(
 
 #[cfg(test)]
 mod tests {
-    use super::block_len;
+    use super::{balanced, block_len};
 
     #[test]
     fn blocks_keep_their_active_columns_in_cache_and_fill_their_huge_pages() {
         const HUGE: usize = 2 << 20;
         // The arm preset (641 features, 161 active) and nexting (5,929, 457).
-        for (features, active, expected) in [(641, 161, 816), (5_929, 457, 256)] {
+        for (features, active, expected) in [(641, 161, 3_264), (5_929, 457, 1_136)] {
             let len = block_len(features, active);
             assert_eq!(len, expected);
             assert_eq!(len % 16, 0);
-            assert!(4 * active * len <= 1 << 20, "active columns past the cache");
+            // Within 2 MiB but for the rounding to whole pages.
+            let active_bytes = (4 * active * len) as f64;
+            assert!(
+                active_bytes <= 1.05 * (2 << 20) as f64,
+                "active columns past the cache"
+            );
             let bytes = 4 * features * len;
             let pages = bytes.div_ceil(HUGE) * HUGE;
             assert!(bytes as f64 >= 0.95 * pages as f64, "{bytes} of {pages}");
@@ -420,5 +453,20 @@ mod tests {
         // Small blocks keep the cache rule alone.
         assert_eq!(block_len(100, 10), 4096);
         assert_eq!(block_len(10, 100_000), 16);
+    }
+
+    #[test]
+    fn groups_split_into_as_few_blocks_as_fit_of_lengths_within_one() {
+        assert_eq!(balanced(1_026, 1_024), [513, 513]);
+        assert_eq!(balanced(10, 3), [3, 3, 2, 2]);
+        assert_eq!(balanced(7, 7), [7]);
+        assert_eq!(balanced(5, 100), [5]);
+        for (n, most) in [(16_667, 1_136), (1, 1), (4_097, 4_096), (999, 16)] {
+            let lens = balanced(n, most);
+            assert_eq!(lens.iter().sum::<usize>(), n);
+            assert_eq!(lens.len(), n.div_ceil(most));
+            let (lo, hi) = (lens.iter().min().unwrap(), lens.iter().max().unwrap());
+            assert!(hi - lo <= 1 && *hi <= most, "{lens:?}");
+        }
     }
 }

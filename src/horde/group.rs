@@ -60,26 +60,28 @@ pub(crate) struct Group {
 }
 
 impl Group {
-    /// A group of `members` over `features` columns in blocks of `block_len`,
-    /// its trace held as `method` resolves for it.
+    /// A group of `members` over `features` columns in blocks of the lengths
+    /// `block_lens` (in order), its trace held as `method` resolves for it.
     pub fn new(
         key: GroupKey,
         method: TraceMethod,
         features: usize,
         members: Vec<Member>,
-        block_len: usize,
+        block_lens: &[usize],
         store: WeightStore,
     ) -> Self {
         let gtd = key.learner == Learner::Gtd;
         let half = store == WeightStore::F16;
         let trace = Shared::new(method, gtd, &key.gamma, &key.lambda, features);
         let deferred = trace.epochs().is_some();
-        let mut blocks = Vec::new();
-        let mut members = members.into_iter().peekable();
-        while members.peek().is_some() {
-            let chunk: Vec<Member> = members.by_ref().take(block_len).collect();
-            blocks.push(Block::new(chunk, features, gtd, deferred, half));
-        }
+        let mut members = members.into_iter();
+        let blocks = block_lens
+            .iter()
+            .map(|&len| {
+                let chunk: Vec<Member> = members.by_ref().take(len).collect();
+                Block::new(chunk, features, gtd, deferred, half)
+            })
+            .collect();
         Group {
             key,
             trace,

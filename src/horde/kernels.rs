@@ -106,17 +106,35 @@ pub(crate) fn prefetch_column<T>(w: &[T], len: usize, j: u32) {
     let _ = (w, len, j);
 }
 
+/// Columns pass 1 reads in one sweep over the lanes.
+///
+/// Each lane's sum still adds the columns one by one in their order (the
+/// same bits as one column after another), but eight streams at once keep
+/// more of the memory system busy than one column at a time with its
+/// successors prefetched: on nexting, 19% less step at 100,000 demons on one
+/// thread and 8% at 6,156 on two (16 at once was no faster).
+const STREAMS: usize = 8;
+
 #[inline(always)]
 fn sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32]) {
     acc.iter_mut().for_each(|a| *a = 0.0);
-    for (c, chunk) in x.chunks(CHUNK).enumerate() {
+    let col = |j: u32| &w[j as usize * len..][..len];
+    let tmp = &mut tmp[..len];
+    for chunk in x.chunks(CHUNK) {
         tmp.iter_mut().for_each(|t| *t = 0.0);
-        for (k, &j) in chunk.iter().enumerate() {
-            if let Some(&next) = x.get(c * CHUNK + k + AHEAD) {
-                prefetch_column(w, len, next);
+        let mut streams = chunk.chunks_exact(STREAMS);
+        for group in streams.by_ref() {
+            let cols: [&[f32]; STREAMS] = std::array::from_fn(|k| col(group[k]));
+            for (i, t) in tmp.iter_mut().enumerate() {
+                let mut sum = *t;
+                for c in &cols {
+                    sum += c[i];
+                }
+                *t = sum;
             }
-            let col = &w[j as usize * len..][..len];
-            for (t, &v) in tmp.iter_mut().zip(col) {
+        }
+        for &j in streams.remainder() {
+            for (t, &v) in tmp.iter_mut().zip(col(j)) {
                 *t += v;
             }
         }
@@ -343,6 +361,39 @@ mod tests {
     use super::*;
     use rand::{RngExt, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// Pass 1's eight-at-once sum against the plain definition, one column
+    /// after another in f32 partial sums of 16, then f64: the same bits, at
+    /// every count of columns around the streams' and the chunks' edges.
+    #[test]
+    fn pass_one_sums_columns_in_their_order() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(5);
+        let (features, len) = (50, 37);
+        let w: Vec<f32> = (0..features * len)
+            .map(|_| rng.random_range(-1.0f32..1.0) * 10f32.powi(rng.random_range(-6..6)))
+            .collect();
+        for m in [0, 1, 7, 8, 9, 15, 16, 17, 24, 33, 50] {
+            let x: Vec<u32> = (0..m)
+                .map(|_| rng.random_range(0..features as u32))
+                .collect();
+            let mut want = vec![0.0f64; len];
+            for chunk in x.chunks(16) {
+                let mut part = vec![0.0f32; len];
+                for &j in chunk {
+                    for (p, &v) in part.iter_mut().zip(&w[j as usize * len..][..len]) {
+                        *p += v;
+                    }
+                }
+                for (a, &p) in want.iter_mut().zip(&part) {
+                    *a += f64::from(p);
+                }
+            }
+            let (mut acc, mut tmp) = (vec![1.0f64; len], vec![2.0f32; len]);
+            sum_columns(&w, len, &x, &mut acc, &mut tmp);
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&acc), bits(&want), "{m} columns");
+        }
+    }
 
     /// The dispatched kernels (the widest path this CPU has) against their
     /// bodies called directly (the baseline): the same bits, and the same

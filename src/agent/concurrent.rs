@@ -280,7 +280,6 @@ impl EnvClock {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::experiment::build_load;
     use crate::preset::Preset;
 
     fn message(start: bool, terminal: bool, sensors: usize) -> Message {
@@ -295,7 +294,11 @@ mod tests {
     #[test]
     fn the_horde_thread_times_every_step_but_the_terminal_one() {
         let preset = Preset::built_in("arm").expect("the arm preset");
-        let mut horde = build_load(&preset, 4, 1).expect("a small load");
+        let mut builder = Horde::builder(preset.tile_coder()).threads(1);
+        for spec in preset.demons(4) {
+            builder.add(spec).expect("an arm demon");
+        }
+        let mut horde = builder.build().expect("a small load");
         let sensors = preset.sensors.len();
         let mailbox = Mailbox::new(8);
         let (learned, lags, steps) = std::thread::scope(|scope| {

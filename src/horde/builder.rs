@@ -76,9 +76,11 @@ impl HordeBuilder {
     }
 
     /// The most demons a block holds; a group is split into blocks of
-    /// lengths within one of each other (default: sized by the feature map so
-    /// that a block's active columns stay in the last-level cache). Results do not depend on it; a checkpoint loads
-    /// only into a horde with the same blocks.
+    /// lengths within one of each other (default: sized by the feature map
+    /// so that a block's active columns stay in the last-level cache). The
+    /// f32 store's results do not depend on it (a 16-bit store's rounding is
+    /// seeded per block); a checkpoint loads only into a horde with the same
+    /// blocks.
     pub fn block_demons(mut self, n: usize) -> Self {
         self.block_demons = Some(n);
         self

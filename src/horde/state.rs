@@ -98,7 +98,8 @@ impl Group {
     pub fn mismatch(&self, state: &GroupState<'_>) -> Option<String> {
         if state.blocks.len() != self.blocks.len() {
             return Some(format!(
-                "{} blocks where the horde has {}",
+                "{} blocks of demons where this horde has {} (saved from a horde whose blocks \
+                 were sized otherwise: another `block_demons`, or a version with another default)",
                 state.blocks.len(),
                 self.blocks.len()
             ));

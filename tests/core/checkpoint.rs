@@ -433,3 +433,37 @@ fn a_plain_demon_of_every_learner_takes_back_its_own_state_and_refuses_any_other
         assert_eq!(d.weights(), trained[i].weights());
     }
 }
+
+#[test]
+fn a_checkpoint_of_other_blocks_is_refused_by_name_and_one_of_the_same_blocks_loads() {
+    let path = dir("blocks").join("horde.ckpt");
+    let build = |most: usize| {
+        let mut b = Horde::builder(workload::tile_coder())
+            .threads(1)
+            .block_demons(most);
+        for s in workload::demons(240, 2) {
+            b.add(s).unwrap();
+        }
+        b.build().unwrap()
+    };
+    let mut sensors = Sensors::new(4);
+    let mut saved = build(16);
+    saved.start(sensors.values()).unwrap();
+    for _ in 0..30 {
+        saved.step(sensors.step(), false).unwrap();
+    }
+    saved.save_checkpoint(&path).unwrap();
+    // 40 demons a group: at most 16 a block is three blocks, at most 32 two.
+    let mut other = build(32);
+    let before = bits(&other);
+    let err = other.load_checkpoint(&path).unwrap_err().to_string();
+    assert!(
+        err.contains("3 blocks") && err.contains("block_demons"),
+        "{err}"
+    );
+    assert!(bits(&other) == before, "a refused load changed the horde");
+    // At most 14 is also three blocks of 14, 13 and 13: the same layout.
+    let mut same = build(14);
+    same.load_checkpoint(&path).unwrap();
+    assert!(bits(&same) == bits(&saved));
+}

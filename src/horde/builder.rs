@@ -293,7 +293,7 @@ pub(crate) fn block_len(features: usize, max_active: usize) -> usize {
 
 /// Sorts `specs` (the demons `ids`, in order) into groups of demons whose
 /// traces are identical, with weights over `features` columns in blocks of
-/// `block_len`; records each demon's slot and name.
+/// at most `most_per_block` (see [`balanced`]); records each demon's slot and name.
 #[allow(clippy::too_many_arguments)]
 fn group(
     specs: Vec<DemonSpec>,
@@ -301,7 +301,7 @@ fn group(
     method: TraceMethod,
     store: WeightStore,
     features: usize,
-    block_len: usize,
+    most_per_block: usize,
     slots: &mut [Slot],
     names: &mut [String],
 ) -> Vec<Group> {
@@ -337,7 +337,7 @@ fn group(
         .zip(members)
         .enumerate()
         .map(|(g, (key, m))| {
-            let lens = balanced(m.len(), block_len);
+            let lens = balanced(m.len(), most_per_block);
             let mut at = 0;
             for (block, &len) in lens.iter().enumerate() {
                 for (slot, member) in m[at..at + len].iter().enumerate() {

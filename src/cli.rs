@@ -232,6 +232,10 @@ pub struct ReproduceArgs {
     /// Calibrate the loads and write --out/run.json, run no unit.
     #[arg(long, conflicts_with_all = ["resume", "shard"])]
     pub calibrate_only: bool,
+    /// Keep each load's calibrated count for the whole run, rather than
+    /// rebuilding its horde between rounds to hold its step at the target.
+    #[arg(long)]
+    pub fixed_counts: bool,
     /// No progress bars.
     #[arg(long)]
     pub quiet: bool,

@@ -194,6 +194,7 @@ fn run(command: Command) -> horde::Result<()> {
             opts.resume = a.resume;
             opts.shard = a.shard()?;
             opts.calibrate_only = a.calibrate_only;
+            opts.hold = !a.fixed_counts;
             let mut bars = Bars {
                 bar: None,
                 quiet: a.quiet,

@@ -381,13 +381,17 @@ impl Preset {
                     },
                     CumulantKind::Constant => Cumulant::Constant(level),
                 };
-                let name = t
-                    .name
-                    .replace("{sensor}", &self.sensors[t.sensor])
-                    .replace("{threshold}", &format!("{level:.3}"))
-                    .replace("{value}", &format!("{level}"))
-                    .replace("{gamma}", &format!("{gamma}"))
-                    .replace("{lambda}", &format!("{lambda}"));
+                let mut name = t.name.clone();
+                let mut fill = |key: &str, value: &dyn Fn() -> String| {
+                    if name.contains(key) {
+                        name = name.replace(key, &value());
+                    }
+                };
+                fill("{sensor}", &|| self.sensors[t.sensor].clone());
+                fill("{threshold}", &|| format!("{level:.3}"));
+                fill("{value}", &|| format!("{level}"));
+                fill("{gamma}", &|| format!("{gamma}"));
+                fill("{lambda}", &|| format!("{lambda}"));
                 DemonSpec::new(
                     name,
                     Question::new(cumulant, gamma),

@@ -132,6 +132,9 @@ pub struct EpisodeRecord {
     pub horde_steps: u64,
     /// The concurrent horde's bookkeeping (zero for the other schedules).
     pub lag: HordeLag,
+    /// Demons of the horde that learned in this episode.
+    #[serde(default)]
+    pub demons: usize,
 }
 
 impl EpisodeRecord {
@@ -385,6 +388,7 @@ impl Agent {
             cycle_count: cycles.count,
             horde_steps,
             lag,
+            demons: self.horde.len(),
         })
     }
 

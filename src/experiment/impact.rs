@@ -211,7 +211,6 @@ pub fn run_impact(
             let place = Place {
                 experiment: Experiment::Exp2,
                 target_ms: None,
-                demons: opts.demons,
                 trial: p,
                 condition: &names[k],
                 episode: 0,

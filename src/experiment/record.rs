@@ -22,7 +22,7 @@ pub struct EpisodeRow {
     pub experiment: Experiment,
     /// The load's target step, ms (none outside a reproduction).
     pub target_ms: Option<f64>,
-    /// Demons of the load.
+    /// Demons of the horde in this episode.
     pub demons: usize,
     /// The trial (Experiment 2: the participant).
     pub trial: usize,
@@ -73,8 +73,6 @@ pub struct Place<'a> {
     pub experiment: Experiment,
     /// The load's target step, ms (none outside a reproduction).
     pub target_ms: Option<f64>,
-    /// Demons of the load.
-    pub demons: usize,
     /// The trial or participant.
     pub trial: usize,
     /// The schedule or `hard_wired`.
@@ -120,7 +118,7 @@ impl EpisodeRow {
         EpisodeRow {
             experiment: place.experiment,
             target_ms: place.target_ms,
-            demons: place.demons,
+            demons: e.demons,
             trial: place.trial,
             condition: place.condition.to_string(),
             episode: place.episode,

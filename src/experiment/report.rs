@@ -43,8 +43,13 @@ pub struct ProtocolSummary {
 pub struct CalibrationPoint {
     /// The target step, ms.
     pub target_ms: f64,
-    /// Demons picked for it.
+    /// Median demons of its Experiment 1 episodes (the count is held at the
+    /// target between rounds, so it moves with the machine).
     pub demons: usize,
+    /// The fewest demons an episode at this load ran with.
+    pub demons_min: usize,
+    /// The most.
+    pub demons_max: usize,
     /// Median learning step of the run's Experiment 1 episodes at this load
     /// (the sequential schedules'; concurrent's horde runs beside acting).
     pub measured_ms: f64,
@@ -183,6 +188,12 @@ fn write_csv<T: Serialize>(path: &Path, rows: &[T]) -> Result<()> {
     write_atomic(path, &text)
 }
 
+/// The median count of the hordes of `rows` (0 for no rows).
+fn median_demons<'a>(rows: impl IntoIterator<Item = &'a EpisodeRow>) -> usize {
+    let m = median(rows.into_iter().map(|r| r.demons as f64));
+    if m.is_finite() { m.round() as usize } else { 0 }
+}
+
 fn of<'a>(rows: &[&'a EpisodeRow], target_ms: f64, condition: &str) -> Vec<&'a EpisodeRow> {
     rows.iter()
         .copied()
@@ -202,10 +213,14 @@ fn summary(
     let experiment1: Vec<LoadResult> = loads
         .iter()
         .map(|l| {
+            let demons = median_demons(of_target(exp1, l.target_ms));
             let schedules: Vec<ScheduleSummary> = p
                 .schedules
                 .iter()
-                .map(|s| summarise(s.name(), l.demons, &of(exp1, l.target_ms, s.name())))
+                .map(|s| {
+                    let rows = of(exp1, l.target_ms, s.name());
+                    summarise(s.name(), median_demons(rows.iter().copied()), &rows)
+                })
                 .collect();
             let concurrent = Schedule::Concurrent.name();
             let steps: Vec<f64> = schedules
@@ -223,13 +238,13 @@ fn summary(
             });
             LoadResult {
                 target_ms: l.target_ms,
-                demons: l.demons,
-                step_spread: if l.demons > 0 && lo > 0.0 && lo.is_finite() {
+                demons,
+                step_spread: if demons > 0 && lo > 0.0 && lo.is_finite() {
                     hi / lo - 1.0
                 } else {
                     0.0
                 },
-                concurrent_step_ratio: if l.demons > 0 {
+                concurrent_step_ratio: if demons > 0 {
                     concurrent_step_ratio
                 } else {
                     f64::NAN
@@ -245,9 +260,12 @@ fn summary(
                 .filter(|r| r.condition != Schedule::Concurrent.name())
                 .filter_map(|r| r.step_ms)
                 .collect();
+            let counts: Vec<usize> = of_target(exp1, l.target_ms).map(|r| r.demons).collect();
             CalibrationPoint {
                 target_ms: l.target_ms,
-                demons: l.demons,
+                demons: median_demons(of_target(exp1, l.target_ms)),
+                demons_min: counts.iter().copied().min().unwrap_or(0),
+                demons_max: counts.iter().copied().max().unwrap_or(0),
                 measured_ms: median(steps.iter().copied()),
                 p10_ms: quantile(steps.iter().copied(), 0.1),
                 p90_ms: quantile(steps.iter().copied(), 0.9),
@@ -257,7 +275,10 @@ fn summary(
     let impact_target = p.targets_ms[p.impact_load];
     let experiment2: Vec<ScheduleSummary> = super::impact::condition_names(&p.schedules)
         .iter()
-        .map(|n| summarise(n, loads[p.impact_load].demons, &of(exp2, impact_target, n)))
+        .map(|n| {
+            let rows = of(exp2, impact_target, n);
+            summarise(n, median_demons(rows.iter().copied()), &rows)
+        })
         .collect();
     let mut hallway_results = Vec::new();
     for &l in &p.hallway_loads {
@@ -268,7 +289,7 @@ fn summary(
             hallway_results.push(HallwayResult {
                 schedule: s.name().to_string(),
                 target_ms: loads[l].target_ms,
-                demons: loads[l].demons,
+                demons: median_demons(rows.iter().copied()),
                 step_ms: median(rows.iter().filter_map(|r| r.step_ms)),
                 opening_rate: scored
                     .iter()
@@ -301,7 +322,7 @@ fn summary(
         rechecks: manifest.rechecks.clone(),
         experiment1,
         experiment2,
-        experiment2_demons: loads[p.impact_load].demons,
+        experiment2_demons: median_demons(exp2.iter().copied()),
         hallway: hallway_results,
         hallway_opening_ms: 1e3 * p.hallway.opening_size / p.hallway.speed,
         direction,
@@ -487,14 +508,19 @@ fn report(s: &Summary) -> String {
     );
     let _ = writeln!(
         r,
-        "Learning-step loads are real demon updates (`demons/arm.toml`, one thread), each load's horde built once with its weights resident and warmed by the same {} steps before every unit; each trial runs its schedules' episodes interleaved, round by round in an order shuffled by its seed, each schedule with a learner and a task of its own. \
+        "Learning-step loads are real demon updates (`demons/arm.toml`, one thread), each load's horde built with its weights resident and warmed by the same {} steps before every unit; each trial runs its schedules' episodes interleaved, round by round in an order shuffled by its seed, each schedule with a learner and a task of its own. \
          Rewards were charged to the learners from the **{}** of the Emergency state; both readings of the same episodes are reported.\n",
         super::reproduce::WARM_STEPS,
         s.reward_reading.name()
     );
     let _ = writeln!(
         r,
-        "## Calibration\n\nThe measured step is the median over the sequential orders' Experiment 1 episodes at the load; p10 and p90 are of the same episodes.\n\n| target ms | demons | measured ms | off by | p10 ms | p90 ms |\n|---|---|---|---|---|---|"
+        "## Calibration\n\nThe measured step is the median over the sequential orders' Experiment 1 episodes at the load; p10 and p90 are of the same episodes. {}\n\n| target ms | demons | range | measured ms | off by | p10 ms | p90 ms |\n|---|---|---|---|---|---|---|",
+        if s.calibration.iter().any(|c| c.demons_min != c.demons_max) {
+            "Each load's step was held at its target: between a trial's rounds, where the latest rounds' median step (up to three, since the last change) was more than 5% off, the horde was rebuilt at the count in proportion, so the count follows this machine's speed from minute to minute; the demons column is the median of the episodes' counts, the range their least and most."
+        } else {
+            "Each load kept one count for the whole run."
+        }
     );
     for c in &s.calibration {
         let off = if c.target_ms > 0.0 {
@@ -504,8 +530,8 @@ fn report(s: &Summary) -> String {
         };
         let _ = writeln!(
             r,
-            "| {} | {} | {:.2} | {off} | {:.2} | {:.2} |",
-            c.target_ms, c.demons, c.measured_ms, c.p10_ms, c.p90_ms
+            "| {} | {} | {}-{} | {:.2} | {off} | {:.2} | {:.2} |",
+            c.target_ms, c.demons, c.demons_min, c.demons_max, c.measured_ms, c.p10_ms, c.p90_ms
         );
     }
     if !s.rechecks.is_empty() {
@@ -574,7 +600,8 @@ fn report(s: &Summary) -> String {
     for l in s.experiment1.iter().filter(|l| l.demons > 0) {
         let _ = writeln!(
             r,
-            "- {} demons: {:.1}% between the sequential orders; concurrent's step {:+.0}%",
+            "- {} ms ({} demons): {:.1}% between the sequential orders; concurrent's step {:+.0}%",
+            l.target_ms,
             l.demons,
             100.0 * l.step_spread,
             100.0 * (l.concurrent_step_ratio - 1.0)

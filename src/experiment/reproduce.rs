@@ -3,16 +3,22 @@
 //! into CSVs, `summary.json`, `report.md` and the figures.
 //!
 //! 1. calibrate: demon counts for the protocol's target step durations,
-//!    written to `run.json` (every shard of a run uses the same counts);
+//!    written to `run.json` (every shard of a run starts from the same counts);
 //! 2. the run's units ([`units`]), each written as it finishes: Experiment 1
 //!    (emergency stop) at every load and schedule, Experiment 2 (impact
 //!    prevention) per participant, Hallway World at its loads;
 //! 3. once every unit is there, the outputs ([`super::report`]).
 //!
-//! Fair conditions: one horde per load is built with its weights resident
-//! and kept for every unit at that load; before each unit it takes the same
-//! few warm-up steps, and the schedules of each trial run in an order
-//! shuffled by the trial's seed, so no order always runs first.
+//! Fair conditions: a load's horde is built with its weights resident and
+//! kept from unit to unit; before each unit it takes the same few warm-up
+//! steps, and the schedules of each trial run in an order shuffled by the
+//! trial's seed, so no order always runs first.
+//!
+//! Steps held at their targets: this machine's step at a fixed count drifts
+//! by 10% to 25% from one minute to the next, so between a trial's rounds
+//! ([`Hold`]) a load whose latest rounds stepped more than 5% off its target
+//! is rebuilt at the count that brings it back. Every schedule of a round
+//! has the same horde; each episode's row records its count.
 
 use std::collections::BTreeMap;
 use std::ops::ControlFlow;
@@ -24,7 +30,7 @@ use super::protocol::Protocol;
 use super::record::{Place, rows};
 use super::report::{self, Summary};
 use super::stop::{flag_features, stop_trial};
-use super::trial::interleaved;
+use super::trial::{Watch, interleaved};
 use super::unit::{Experiment, Manifest, Recheck, RunDir, Shard, Unit, UnitId, trial_seed, units};
 use super::{Padded, arm_preset, build_load, calibrate_by, pick, time_steps};
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
@@ -34,6 +40,8 @@ use crate::env::{EMERGENCY, HallwayParams, HallwayWorld, MOVE, STOP};
 use crate::error::{Error, Result};
 use crate::horde::Horde;
 use crate::preset::Preset;
+use crate::schedule::Schedule;
+use crate::stats::median;
 
 /// What `horde reproduce` runs.
 #[derive(Clone, Debug)]
@@ -50,9 +58,12 @@ pub struct ReproduceOptions {
     pub shard: Shard,
     /// Calibrate and write `run.json`, run no unit (the first step of a sharded run).
     pub calibrate_only: bool,
-    /// In an unsharded run, measure each load's step again when the run first
-    /// builds it and pick its count again if it is off by more than 5%.
+    /// In an unsharded run whose counts are not held, measure each load's
+    /// step again when the run first builds it and pick its count again if
+    /// it is off by more than 5%.
     pub recheck: bool,
+    /// Hold each load's step at its target between a trial's rounds ([`Hold`]).
+    pub hold: bool,
 }
 
 impl ReproduceOptions {
@@ -66,6 +77,7 @@ impl ReproduceOptions {
             shard: Shard::ALL,
             calibrate_only: false,
             recheck: true,
+            hold: true,
         }
     }
 }
@@ -167,17 +179,37 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
         ),
         ticks as u64,
     );
-    // An unsharded run measures each load again when it first builds it (if
-    // none of its units is done): the shards of a sharded run must share counts.
+    // An unsharded run whose counts are not held measures each load again
+    // when it first builds it (if none of its units is done): the shards of
+    // a sharded run must start from the same counts.
     let unchecked = (0..manifest.protocol.targets_ms.len())
-        .map(|l| opts.recheck && opts.shard == Shard::ALL && !done.keys().any(|u| u.load == l))
+        .map(|l| {
+            opts.recheck
+                && !opts.hold
+                && opts.shard == Shard::ALL
+                && !done.keys().any(|u| u.load == l)
+        })
         .collect();
+    // Each load's count: the calibration's, or where a resumed run left it.
+    let mut counts: Vec<usize> = manifest
+        .calibration
+        .loads
+        .iter()
+        .map(|l| l.demons)
+        .collect();
+    for unit in all.iter().filter_map(|u| done.get(u)) {
+        if let Some(last) = unit.episodes.iter().max_by_key(|r| r.episode) {
+            counts[unit.id.load] = last.demons;
+        }
+    }
     let mut runner = Runner {
         manifest: &mut manifest,
         dir: &dir,
         preset: arm_preset(),
         loaded: None,
         unchecked,
+        counts,
+        hold: opts.hold,
     };
     for id in todo {
         let unit = runner.run(id, progress)?;
@@ -270,7 +302,7 @@ fn task_step(horde: Horde, p: &Protocol) -> Result<(f64, Horde)> {
         0xca1,
         &p.arm,
         ControlParams::default(),
-        |_, _| {},
+        Watch::episodes(|_, _| {}),
     )?;
     let eps = eps.pop().expect("one schedule's episodes");
     let ms = crate::stats::median(
@@ -286,6 +318,74 @@ fn task_step(horde: Horde, p: &Protocol) -> Result<(f64, Horde)> {
 /// How far (relative) a load's step may be from its target when a run
 /// first builds it before its count is picked again.
 const RECHECK_TOLERANCE: f64 = 0.05;
+
+/// How far (relative) the step [`Hold`] expects at the current count may be
+/// from the load's target before it rebuilds the horde.
+const HOLD_TOLERANCE: f64 = 0.06;
+/// Rounds whose steps [`Hold`] reads: the trial's latest.
+const HOLD_ROUNDS: usize = 5;
+/// Rounds a trial runs before [`Hold`] acts.
+const HOLD_FIRST: usize = 2;
+
+/// The count that brings a step of `measured_ms` at `demons` demons to
+/// `target_ms`, if it is more than [`HOLD_TOLERANCE`] off: in proportion
+/// (at these sizes the step is nearly linear in the count), by at most a
+/// factor of two either way.
+pub(crate) fn held_count(demons: usize, target_ms: f64, measured_ms: f64) -> Option<usize> {
+    if demons == 0 || target_ms <= 0.0 || !(measured_ms > 0.0 && measured_ms.is_finite()) {
+        return None;
+    }
+    let ratio = target_ms / measured_ms;
+    if (1.0 / ratio - 1.0).abs() <= HOLD_TOLERANCE {
+        return None;
+    }
+    let next = ((demons as f64 * ratio.clamp(0.5, 2.0)).round() as usize).max(1);
+    (next != demons).then_some(next)
+}
+
+/// Holds a load's learning step at its target between a trial's rounds.
+/// After each round from the [`HOLD_FIRST`]th to the last but one, the step per demon is read
+/// as the median over the sequential orders' episodes of the latest
+/// [`HOLD_ROUNDS`] rounds (each episode's median step over its count), and
+/// where the step it gives at the current count asks [`held_count`] for
+/// another, the agent's horde is rebuilt at that count (the old one freed
+/// first, the new one resident and warmed as every unit's is). A single
+/// episode's step moves by 10% or more, so the median of a dozen, not the
+/// last round, decides. The load is what the experiments vary, not what
+/// they learn from: the control learner's features are the emergency flag.
+struct Hold<'a> {
+    preset: &'a Preset,
+    /// The load's target step, ms (0: nothing held).
+    target_ms: f64,
+    /// The trial's rounds: after the last, the next unit's own hold decides.
+    rounds: usize,
+}
+
+impl Hold<'_> {
+    fn after_round(&mut self, agent: &mut Agent, episodes: &[Vec<EpisodeRecord>]) -> Result<()> {
+        let rounds = episodes.iter().map(Vec::len).min().unwrap_or(0);
+        if rounds < HOLD_FIRST || rounds == self.rounds {
+            return Ok(());
+        }
+        let per_demon_ms = median(
+            episodes
+                .iter()
+                .flat_map(|eps| &eps[rounds.saturating_sub(HOLD_ROUNDS)..rounds])
+                .filter(|e| e.schedule != Schedule::Concurrent && e.demons > 0)
+                .map(|e| e.learning_step_us_median() / 1e3 / e.demons as f64)
+                .filter(|ms| ms.is_finite()),
+        );
+        let demons = agent.horde().len();
+        let Some(next) = held_count(demons, self.target_ms, per_demon_ms * demons as f64) else {
+            return Ok(());
+        };
+        *agent.horde_mut() = build_load(self.preset, 0, 1)?;
+        let mut horde = build_load(self.preset, next, 1)?;
+        time_steps(&mut horde, WARM_STEPS)?;
+        *agent.horde_mut() = horde;
+        Ok(())
+    }
+}
 
 /// Episodes of a unit that tick the progress bar.
 fn episodes_of(p: &Protocol, id: &UnitId) -> usize {
@@ -304,6 +404,10 @@ struct Runner<'a> {
     loaded: Option<(usize, Horde)>,
     /// Loads to measure again when first built.
     unchecked: Vec<bool>,
+    /// Each load's current count.
+    counts: Vec<usize>,
+    /// Hold the steps at their targets.
+    hold: bool,
 }
 
 impl Runner<'_> {
@@ -346,6 +450,7 @@ impl Runner<'_> {
             picked = pick(target_ms, guess, |d| {
                 Ok(task_step(build_load(preset, d, 1)?, &p)?.0)
             })?;
+            self.counts[load] = picked;
             let l = &mut self.manifest.calibration.loads[load];
             l.demons = picked;
             l.weight_bytes = super::load_bytes(
@@ -365,7 +470,7 @@ impl Runner<'_> {
     }
 
     fn demons(&self, load: usize) -> usize {
-        self.manifest.calibration.loads[load].demons
+        self.counts[load]
     }
 
     fn run(&mut self, id: &UnitId, progress: &mut dyn Progress) -> Result<Unit> {
@@ -385,10 +490,21 @@ impl Runner<'_> {
             horde,
             AgentParams::default(),
         )?;
+        let mut hold = Hold {
+            preset: &self.preset,
+            target_ms: if self.hold {
+                p.targets_ms[id.load]
+            } else {
+                0.0
+            },
+            rounds: match id.experiment {
+                Experiment::Hallway => p.hallway_episodes,
+                _ => p.episodes,
+            },
+        };
         let place = |condition| Place {
             experiment: id.experiment,
             target_ms,
-            demons,
             trial: id.trial,
             condition,
             episode: 0,
@@ -410,7 +526,12 @@ impl Runner<'_> {
                     seed,
                     &p.arm,
                     control,
-                    |_, _| progress.tick(),
+                    Watch {
+                        episode: |_, _: &EpisodeRecord| progress.tick(),
+                        round: |agent: &mut Agent, eps: &[Vec<EpisodeRecord>]| {
+                            hold.after_round(agent, eps)
+                        },
+                    },
                 )?;
                 per_schedule(eps, p.scored_last, Some(p.reward_reading()))
             }
@@ -454,17 +575,46 @@ impl Runner<'_> {
                         let world = HallwayWorld::new(task, Clock::new())?;
                         Ok(Box::new(Padded::new(world, sensors)))
                     },
-                    |_, _| progress.tick(),
+                    Watch {
+                        episode: |_, _: &EpisodeRecord| progress.tick(),
+                        round: |agent: &mut Agent, eps: &[Vec<EpisodeRecord>]| {
+                            hold.after_round(agent, eps)
+                        },
+                    },
                 )?;
                 per_schedule(eps, p.scored_last, None)
             }
         };
-        self.loaded = Some((id.load, agent.into_horde()));
+        let horde = agent.into_horde();
+        self.counts[id.load] = horde.len();
+        self.loaded = Some((id.load, horde));
         Ok(Unit {
             id: id.clone(),
             demons,
             seconds: started.elapsed().as_secs_f64(),
             episodes,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::held_count;
+
+    #[test]
+    fn a_count_is_held_in_proportion_beyond_five_percent_and_at_most_doubled_or_halved() {
+        // Within 5% either way: kept.
+        for measured in [9.6, 10.0, 10.4] {
+            assert_eq!(held_count(1_000, 10.0, measured), None, "{measured}");
+        }
+        assert_eq!(held_count(1_000, 10.0, 12.5), Some(800));
+        assert_eq!(held_count(1_000, 10.0, 8.0), Some(1_250));
+        assert_eq!(held_count(1_000, 10.0, 100.0), Some(500));
+        assert_eq!(held_count(1_000, 10.0, 1.0), Some(2_000));
+        // No demons, no target or no measure: nothing to hold.
+        assert_eq!(held_count(0, 10.0, 20.0), None);
+        assert_eq!(held_count(1_000, 0.0, 20.0), None);
+        assert_eq!(held_count(1_000, 10.0, f64::NAN), None);
+        assert_eq!(held_count(1, 10.0, 12.0), None, "one demon cannot go lower");
     }
 }

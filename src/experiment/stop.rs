@@ -11,7 +11,7 @@ use crate::schedule::Schedule;
 
 use super::build_load;
 use super::record::{self, EpisodeRow, Place, ScheduleSummary, summarise};
-use super::trial::interleaved;
+use super::trial::{Watch, interleaved};
 use super::unit::{Experiment, trial_seed};
 
 /// What `horde stop` runs.
@@ -71,8 +71,8 @@ pub(super) fn flag_features(sensors: usize) -> OneHot {
 
 /// One trial: every schedule of `schedules` with a fresh control learner
 /// and a fresh task, all seeded by `seed`, for `episodes` episodes each,
-/// interleaved round by round; `progress` hears of each episode. Returns
-/// each schedule's episodes.
+/// interleaved round by round, told to `watch`. Returns each schedule's
+/// episodes.
 pub(crate) fn stop_trial(
     agent: &mut Agent,
     schedules: &[Schedule],
@@ -80,7 +80,10 @@ pub(crate) fn stop_trial(
     seed: u64,
     task: &EmergencyStopParams,
     control: ControlParams,
-    progress: impl FnMut(Schedule, &EpisodeRecord),
+    watch: Watch<
+        impl FnMut(Schedule, &EpisodeRecord),
+        impl FnMut(&mut Agent, &[Vec<EpisodeRecord>]) -> Result<()>,
+    >,
 ) -> Result<Vec<Vec<EpisodeRecord>>> {
     interleaved(
         agent,
@@ -101,7 +104,7 @@ pub(crate) fn stop_trial(
             };
             Ok(Box::new(EmergencyStop::new(task, Clock::new())?))
         },
-        progress,
+        watch,
     )
 }
 
@@ -129,7 +132,7 @@ pub fn run_stop(
             seed,
             &opts.task,
             opts.control,
-            &mut progress,
+            Watch::episodes(&mut progress),
         )?;
         for (all, eps) in per_schedule.iter_mut().zip(episodes) {
             all.push(eps);
@@ -142,7 +145,6 @@ pub fn run_stop(
             let place = Place {
                 experiment: Experiment::Exp1,
                 target_ms: None,
-                demons: opts.demons,
                 trial,
                 condition: schedule.name(),
                 episode: 0,

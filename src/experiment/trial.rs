@@ -19,9 +19,31 @@ use crate::env::AsyncEnv;
 use crate::error::{Error, Result};
 use crate::schedule::Schedule;
 
+/// What a trial tells as it runs: `episode` hears of each finished episode,
+/// and `round`, after each round, is given the agent and every schedule's
+/// episodes so far (to change the agent's load between rounds, say).
+pub(crate) struct Watch<E, R> {
+    /// Called with each finished episode.
+    pub episode: E,
+    /// Called after each round.
+    pub round: R,
+}
+
+impl<E: FnMut(Schedule, &EpisodeRecord)>
+    Watch<E, fn(&mut Agent, &[Vec<EpisodeRecord>]) -> Result<()>>
+{
+    /// A watch of the episodes alone.
+    pub(crate) fn episodes(episode: E) -> Self {
+        Watch {
+            episode,
+            round: |_, _| Ok(()),
+        }
+    }
+}
+
 /// Runs `episodes` episodes of every schedule of `schedules` on `agent`:
 /// schedule `k` with the learner `learner(k)` on the task `task(k)`, round by
-/// round in an order shuffled by `seed`; `progress` hears of each episode.
+/// round in an order shuffled by `seed`, told to `watch`.
 /// Returns each schedule's episodes, in the order of `schedules`.
 pub(crate) fn interleaved(
     agent: &mut Agent,
@@ -30,7 +52,10 @@ pub(crate) fn interleaved(
     seed: u64,
     mut learner: impl FnMut(usize) -> Result<Box<dyn ControlLearner>>,
     mut task: impl FnMut(usize) -> Result<Box<dyn AsyncEnv>>,
-    mut progress: impl FnMut(Schedule, &EpisodeRecord),
+    mut watch: Watch<
+        impl FnMut(Schedule, &EpisodeRecord),
+        impl FnMut(&mut Agent, &[Vec<EpisodeRecord>]) -> Result<()>,
+    >,
 ) -> Result<Vec<Vec<EpisodeRecord>>> {
     let mut learners = (0..schedules.len())
         .map(|k| learner(k).map(Some))
@@ -68,9 +93,10 @@ pub(crate) fn interleaved(
             }
             agent.set_schedule(schedules[k]);
             let e = agent.run_episode(tasks[k].as_mut())?;
-            progress(schedules[k], &e);
+            (watch.episode)(schedules[k], &e);
             out[k].push(e);
         }
+        (watch.round)(agent, &out)?;
     }
     Ok(out)
 }
@@ -142,6 +168,7 @@ mod tests {
         let log = Arc::new(Mutex::new(Vec::new()));
         let mut made = vec![0; schedules.len()];
         let mut heard = Vec::new();
+        let mut rounds_seen = Vec::new();
         let eps = interleaved(
             &mut agent,
             &schedules,
@@ -165,9 +192,20 @@ mod tests {
                 };
                 Ok(Box::new(EmergencyStop::new(p, Clock::new())?))
             },
-            |s, _| heard.push(s),
+            Watch {
+                episode: |s, _: &EpisodeRecord| heard.push(s),
+                round: |_: &mut Agent, eps: &[Vec<EpisodeRecord>]| {
+                    rounds_seen.push(eps.iter().map(Vec::len).collect::<Vec<_>>());
+                    Ok(())
+                },
+            },
         )
         .unwrap();
+        assert_eq!(
+            rounds_seen,
+            (1..=4).map(|r| vec![r; 3]).collect::<Vec<_>>(),
+            "after each round, every schedule's episodes of the rounds so far"
+        );
         assert_eq!(made, [1, 1, 1], "one learner per schedule");
         for (s, e) in schedules.iter().zip(&eps) {
             assert_eq!(e.len(), 4);

@@ -200,7 +200,7 @@ pub struct Recheck {
 pub struct Unit {
     /// Which unit.
     pub id: UnitId,
-    /// Demons of its load.
+    /// Demons of its load when it began (its rows say each episode's).
     pub demons: usize,
     /// Wall-clock seconds it took.
     pub seconds: f64,

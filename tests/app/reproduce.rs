@@ -69,6 +69,7 @@ fn options(dir: &Path, shard: Shard) -> ReproduceOptions {
     o.shard = shard;
     // Fixed counts: the whole run and the shards must use the same.
     o.recheck = false;
+    o.hold = false;
     o
 }
 
@@ -257,6 +258,61 @@ fn a_whole_run_measures_each_load_again_and_picks_a_count_far_off_its_target_ane
     assert_eq!(m.calibration.loads[1].demons, 20_000);
 }
 
+#[test]
+fn a_run_holds_a_load_far_off_its_target_by_rebuilding_its_horde_between_rounds() {
+    let root = tempfile_dir("hold");
+    // 20,000 demons step 20 times or more slower than the 0.05 ms target.
+    calibrated_to(&root, 20_000);
+    let mut opts = options(&root, Shard::ALL);
+    opts.hold = true;
+    let Outcome::Complete(summary) = reproduce(&opts, &mut Quiet).unwrap() else {
+        panic!("the run completes");
+    };
+    let units = RunDir::new(&root).units().unwrap();
+    // Experiment 1's rounds at the load, trial by trial: (unit's count, each round's counts).
+    let mut rounds = Vec::new();
+    for (id, unit) in &units {
+        if id.experiment != Experiment::Exp1 || id.load != 1 {
+            continue;
+        }
+        let mut per_round: BTreeMap<usize, Vec<usize>> = BTreeMap::new();
+        for r in &unit.episodes {
+            per_round.entry(r.episode).or_default().push(r.demons);
+        }
+        for counts in per_round.values() {
+            assert!(
+                counts.iter().all(|&c| c == counts[0]),
+                "{id}: every schedule of a round has the same horde: {counts:?}"
+            );
+        }
+        assert_eq!(
+            per_round[&0][0], unit.demons,
+            "{id} starts with its unit's count"
+        );
+        rounds.extend(per_round.values().map(|c| c[0]));
+    }
+    assert_eq!(rounds.len(), 6, "two trials of three rounds: {rounds:?}");
+    // A trial's first two rounds run as it began; then each round far too
+    // slow halves the count (at most) but the last, and a trial begins where
+    // the one before ended.
+    assert_eq!(&rounds[..2], &[20_000, 20_000], "{rounds:?}");
+    assert_eq!(rounds[2..5], [rounds[2]; 3], "{rounds:?}");
+    for w in rounds.windows(2) {
+        assert!(w[1] <= w[0] && 2 * w[1] + 1 >= w[0], "{rounds:?}");
+    }
+    assert!(rounds[5] <= 20_000 / 4, "{rounds:?}");
+    let c = &summary.calibration[1];
+    assert_eq!((c.demons_min, c.demons_max), (rounds[5], 20_000), "{c:?}");
+    // Fixed counts keep the calibrated count in every episode.
+    let fixed = tempfile_dir("fixed");
+    calibrated_to(&fixed, 2_000);
+    reproduce(&options(&fixed, Shard::ALL), &mut Quiet).unwrap();
+    for (id, unit) in RunDir::new(&fixed).units().unwrap() {
+        let expected = if id.load == 1 { 2_000 } else { 0 };
+        assert!(unit.episodes.iter().all(|r| r.demons == expected), "{id}");
+    }
+}
+
 fn tempfile_dir(name: &str) -> std::path::PathBuf {
     let dir = std::env::temp_dir().join(format!("horde-reproduce-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -306,6 +362,7 @@ fn scripted_episode(
         cycle_count: 0,
         horde_steps: 0,
         lag: Default::default(),
+        demons: 1,
     }
 }
 
@@ -316,7 +373,6 @@ fn a_row_reads_its_reward_both_ways_as_the_task_charges_them_and_censors_failed_
     let place = Place {
         experiment: Experiment::Exp1,
         target_ms: Some(5.0),
-        demons: 1,
         trial: 0,
         condition: "standard",
         episode: 0,

@@ -517,9 +517,13 @@ fn report(s: &Summary) -> String {
         r,
         "## Calibration\n\nThe measured step is the median over the sequential orders' Experiment 1 episodes at the load; p10 and p90 are of the same episodes. {}\n\n| target ms | demons | range | measured ms | off by | p10 ms | p90 ms |\n|---|---|---|---|---|---|---|",
         if s.calibration.iter().any(|c| c.demons_min != c.demons_max) {
-            "Each load's step was held at its target: between a trial's rounds, where the latest rounds' median step (up to three, since the last change) was more than 5% off, the horde was rebuilt at the count in proportion, so the count follows this machine's speed from minute to minute; the demons column is the median of the episodes' counts, the range their least and most."
+            format!(
+                "Each load's step was held at its target: after each round of a trial but the first and the last, the step per demon was read as the median over the sequential orders' episodes of the latest {} rounds, and where that put the current count's step more than {:.0}% off the target the horde was rebuilt at the count in proportion, so the count follows this machine's speed from minute to minute; the demons column is the median of the episodes' counts, the range their least and most.",
+                super::reproduce::HOLD_ROUNDS,
+                100.0 * super::reproduce::HOLD_TOLERANCE
+            )
         } else {
-            "Each load kept one count for the whole run."
+            "Each load kept one count for the whole run.".to_string()
         }
     );
     for c in &s.calibration {

@@ -321,11 +321,13 @@ const RECHECK_TOLERANCE: f64 = 0.05;
 
 /// How far (relative) the step [`Hold`] expects at the current count may be
 /// from the load's target before it rebuilds the horde.
-const HOLD_TOLERANCE: f64 = 0.06;
+pub(crate) const HOLD_TOLERANCE: f64 = 0.06;
 /// Rounds whose steps [`Hold`] reads: the trial's latest.
-const HOLD_ROUNDS: usize = 5;
+pub(crate) const HOLD_ROUNDS: usize = 5;
 /// Rounds a trial runs before [`Hold`] acts.
 const HOLD_FIRST: usize = 2;
+// The report says "after each round but the first and the last".
+const _: () = assert!(HOLD_FIRST == 2);
 
 /// The count that brings a step of `measured_ms` at `demons` demons to
 /// `target_ms`, if it is more than [`HOLD_TOLERANCE`] off: in proportion

@@ -32,6 +32,7 @@
 //! Errors name the file, the line and the field. This module knows nothing
 //! of learning; it only builds [`DemonSpec`]s and a [`TileCoder`].
 
+use std::fmt::Write as _;
 use std::ops::Range;
 use std::path::Path;
 
@@ -381,17 +382,14 @@ impl Preset {
                     },
                     CumulantKind::Constant => Cumulant::Constant(level),
                 };
-                let mut name = t.name.clone();
-                let mut fill = |key: &str, value: &dyn Fn() -> String| {
-                    if name.contains(key) {
-                        name = name.replace(key, &value());
-                    }
-                };
-                fill("{sensor}", &|| self.sensors[t.sensor].clone());
-                fill("{threshold}", &|| format!("{level:.3}"));
-                fill("{value}", &|| format!("{level}"));
-                fill("{gamma}", &|| format!("{gamma}"));
-                fill("{lambda}", &|| format!("{lambda}"));
+                let name = fill(&t.name, |key, out| match key {
+                    "sensor" => out.push_str(&self.sensors[t.sensor]),
+                    "threshold" => write!(out, "{level:.3}").expect("a String takes it"),
+                    "value" => write!(out, "{level}").expect("a String takes it"),
+                    "gamma" => write!(out, "{gamma}").expect("a String takes it"),
+                    "lambda" => write!(out, "{lambda}").expect("a String takes it"),
+                    _ => write!(out, "{{{key}}}").expect("a String takes it"),
+                });
                 DemonSpec::new(
                     name,
                     Question::new(cumulant, gamma),
@@ -400,6 +398,28 @@ impl Preset {
             })
             .collect()
     }
+}
+
+/// `template` with each `{key}` written out by `value` (in one pass: a
+/// preset names hundreds of thousands of demons).
+fn fill(template: &str, mut value: impl FnMut(&str, &mut String)) -> String {
+    let mut out = String::with_capacity(template.len() + 16);
+    let mut rest = template;
+    while let Some(open) = rest.find('{') {
+        out.push_str(&rest[..open]);
+        match rest[open..].find('}') {
+            Some(close) => {
+                value(&rest[open + 1..open + close], &mut out);
+                rest = &rest[open + close + 1..];
+            }
+            None => {
+                rest = &rest[open..];
+                break;
+            }
+        }
+    }
+    out.push_str(rest);
+    out
 }
 
 /// Resolves a sensor selection to indices.
@@ -617,5 +637,31 @@ fn one_scalar(at: &Locator<'_>, p: &Spanned<Param>, field: &str) -> Result<Scala
     match v.as_slice() {
         [s] if !matches!(p.get_ref(), Param::List(_)) => Ok(*s),
         _ => Err(at.error(p.span(), field, "takes one value or a draw, not a list")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::fill;
+
+    #[test]
+    fn a_name_template_fills_its_keys_and_keeps_what_it_cannot() {
+        let value = |key: &str, out: &mut String| match key {
+            "sensor" => out.push_str("angle"),
+            "gamma" => out.push_str("0.9"),
+            _ => {
+                out.push('{');
+                out.push_str(key);
+                out.push('}');
+            }
+        };
+        assert_eq!(
+            fill("{sensor} at gamma {gamma}", value),
+            "angle at gamma 0.9"
+        );
+        assert_eq!(fill("no keys", value), "no keys");
+        assert_eq!(fill("{other} {sensor}", value), "{other} angle");
+        assert_eq!(fill("{sensor} {gamma", value), "angle {gamma");
+        assert_eq!(fill("{gamma}{gamma}", value), "0.90.9");
     }
 }

@@ -351,11 +351,19 @@ impl Question {
 
     /// Checks every part against an observation length.
     pub fn validate(&self, what: &str, sensors: usize) -> Result<()> {
-        self.cumulant
-            .validate(&format!("{what}: cumulant"), sensors)?;
-        self.terminal
-            .validate(&format!("{what}: terminal value"), sensors)?;
-        self.continuation.validate(&format!("{what}: gamma"))
+        // A part's context is written out only if it fails.
+        if self.cumulant.validate("", sensors).is_err() {
+            self.cumulant
+                .validate(&format!("{what}: cumulant"), sensors)?;
+        }
+        if self.terminal.validate("", sensors).is_err() {
+            self.terminal
+                .validate(&format!("{what}: terminal value"), sensors)?;
+        }
+        if self.continuation.validate("").is_err() {
+            self.continuation.validate(&format!("{what}: gamma"))?;
+        }
+        Ok(())
     }
 }
 

@@ -5,8 +5,8 @@
 //! slope rises once the weights leave the caches. Two small measurements fix
 //! a first line; each target's count read off it is then built (its weights
 //! resident), measured and corrected (see [`pick`]) until a measurement falls
-//! within 3% of the target (at most six rounds; the nearest is kept). The
-//! memory each count needs is stated.
+//! within a tolerance of the target (3% for `horde calibrate`; at most six
+//! rounds; the nearest is kept). The memory each count needs is stated.
 
 use std::time::Instant;
 
@@ -23,8 +23,9 @@ use crate::stats::median;
 
 /// Most measurements per target.
 const ROUNDS: usize = 6;
-/// A count whose measured step is this close to its target (relative) is kept.
-const CLOSE_ENOUGH: f64 = 0.03;
+/// A count whose measured step is this close to its target (relative) is
+/// kept, where nothing corrects it later.
+pub const CLOSE_ENOUGH: f64 = 0.03;
 
 /// One measured point of the line.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -95,13 +96,14 @@ pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
     Ok(median(times))
 }
 
-/// The demon count whose measured step is nearest `target_ms`: starting at
-/// `guess`, rescaled by target / measured until the target is bracketed,
+/// The demon count whose measured step is nearest `target_ms`, stopping at
+/// one within `tolerance` (relative): starting at `guess`, rescaled by target / measured until the target is bracketed,
 /// then interpolated within the bracket (the step grows with the count, but
 /// not in proportion: its slope rises as the weights leave the caches).
 pub(crate) fn pick(
     target_ms: f64,
     guess: f64,
+    tolerance: f64,
     mut measure: impl FnMut(usize) -> Result<f64>,
 ) -> Result<usize> {
     let mut below: Option<(usize, f64)> = None;
@@ -114,7 +116,7 @@ pub(crate) fn pick(
         if miss < best.1 {
             best = (demons, miss);
         }
-        if miss <= CLOSE_ENOUGH {
+        if miss <= tolerance {
             break;
         }
         if step < target_ms {
@@ -140,19 +142,25 @@ pub(crate) fn pick(
 /// Measures the step at two demon counts and picks counts for `targets_ms`,
 /// timing steps over a drifting stream of observations ([`time_steps`]).
 pub fn calibrate(preset: &Preset, targets_ms: &[f64], threads: usize) -> Result<Calibration> {
-    calibrate_by(preset, targets_ms, threads, &mut |mut horde| {
-        time_steps(&mut horde, 21)
-    })
+    calibrate_by(
+        preset,
+        targets_ms,
+        threads,
+        CLOSE_ENOUGH,
+        &mut |mut horde| time_steps(&mut horde, 21),
+    )
 }
 
 /// The same, each count's step measured by `measure`, which takes the built
-/// horde and returns its median step in milliseconds: an
+/// horde and returns its median step in milliseconds, and a count kept once
+/// it is within `tolerance` of its target: an
 /// experiment calibrates on the steps of its own task, since the step's cost
 /// depends on the observations (how many features' traces are live).
 pub fn calibrate_by(
     preset: &Preset,
     targets_ms: &[f64],
     threads: usize,
+    tolerance: f64,
     measure: &mut dyn FnMut(Horde) -> Result<f64>,
 ) -> Result<Calibration> {
     if let Some(t) = targets_ms.iter().find(|t| !(t.is_finite() && **t >= 0.0)) {
@@ -177,7 +185,8 @@ pub fn calibrate_by(
     for &target_ms in targets_ms {
         let mut demons = 0;
         if target_ms > 0.0 {
-            demons = pick(target_ms, ((target_ms - intercept) / slope).max(1.0), |d| {
+            let guess = ((target_ms - intercept) / slope).max(1.0);
+            demons = pick(target_ms, guess, tolerance, |d| {
                 let horde = build_load(preset, d, threads)?;
                 let step_ms = measure(horde)?;
                 measured.push(StepTiming { demons: d, step_ms });
@@ -212,7 +221,7 @@ mod tests {
         };
         for target in [2.0, 5.0, 10.0, 25.0, 50.0] {
             let mut calls = 0;
-            let d = pick(target, target / 6e-5, |d| {
+            let d = pick(target, target / 6e-5, CLOSE_ENOUGH, |d| {
                 calls += 1;
                 Ok(cost(d))
             })
@@ -230,7 +239,7 @@ mod tests {
     fn pick_keeps_the_nearest_count_when_no_count_is_close_enough() {
         // A cost that jumps from 4 to 8 ms at 50,000 demons: 5 ms cannot be hit.
         let cost = |d: usize| if d < 50_000 { 4.0 } else { 8.0 };
-        let d = pick(5.0, 40_000.0, |d| Ok(cost(d))).unwrap();
+        let d = pick(5.0, 40_000.0, CLOSE_ENOUGH, |d| Ok(cost(d))).unwrap();
         assert_eq!(cost(d), 4.0, "4 ms is nearer 5 than 8 ms is");
     }
 }

@@ -18,7 +18,9 @@ mod trial;
 mod unit;
 
 pub(crate) use calibrate::pick;
-pub use calibrate::{Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps};
+pub use calibrate::{
+    CLOSE_ENOUGH, Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps,
+};
 pub use impact::{ImpactOptions, ImpactRun, run_impact};
 pub use protocol::Protocol;
 pub use record::{EpisodeRow, Place, ScheduleSummary, summarise};

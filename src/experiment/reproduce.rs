@@ -32,7 +32,7 @@ use super::report::{self, Summary};
 use super::stop::{flag_features, stop_trial};
 use super::trial::{Watch, interleaved};
 use super::unit::{Experiment, Manifest, Recheck, RunDir, Shard, Unit, UnitId, trial_seed, units};
-use super::{Padded, arm_preset, build_load, calibrate_by, pick, time_steps};
+use super::{CLOSE_ENOUGH, Padded, arm_preset, build_load, calibrate_by, pick, time_steps};
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlParams, HardWired, SarsaLambda};
@@ -140,10 +140,19 @@ pub fn reproduce(opts: &ReproduceOptions, progress: &mut dyn Progress) -> Result
     } else {
         let started = Instant::now();
         progress.phase("calibrating", 1);
-        let calibration =
-            calibrate_by(&arm_preset(), &opts.protocol.targets_ms, 1, &mut |horde| {
-                Ok(task_step(horde, &opts.protocol)?.0)
-            })?;
+        // A held count needs only a start near its target: the hold does the rest.
+        let tolerance = if opts.hold {
+            CALIBRATION_TOLERANCE_HELD
+        } else {
+            CLOSE_ENOUGH
+        };
+        let calibration = calibrate_by(
+            &arm_preset(),
+            &opts.protocol.targets_ms,
+            1,
+            tolerance,
+            &mut |horde| Ok(task_step(horde, &opts.protocol)?.0),
+        )?;
         progress.tick();
         let m = Manifest {
             protocol: opts.protocol.clone(),
@@ -322,6 +331,9 @@ const RECHECK_TOLERANCE: f64 = 0.05;
 /// How far (relative) the step [`Hold`] expects at the current count may be
 /// from the load's target before it rebuilds the horde.
 pub(crate) const HOLD_TOLERANCE: f64 = 0.06;
+/// How close (relative) the calibration of a run whose counts are held
+/// brings each count to its target before the run starts.
+const CALIBRATION_TOLERANCE_HELD: f64 = 0.10;
 /// Rounds whose steps [`Hold`] reads: the trial's latest.
 pub(crate) const HOLD_ROUNDS: usize = 5;
 /// Rounds a trial runs before [`Hold`] acts.
@@ -449,7 +461,7 @@ impl Runner<'_> {
             drop(horde);
             let preset = &self.preset;
             let guess = demons as f64 * target_ms / measured_ms.max(1e-6);
-            picked = pick(target_ms, guess, |d| {
+            picked = pick(target_ms, guess, CLOSE_ENOUGH, |d| {
                 Ok(task_step(build_load(preset, d, 1)?, &p)?.0)
             })?;
             self.counts[load] = picked;

@@ -75,9 +75,16 @@ impl DemonSpec {
 
     /// Checks every parameter; `index` and the name locate the demon in errors.
     pub fn validate(&self, index: usize, sensors: usize) -> Result<()> {
-        let what = format!("demon {index} ('{}')", self.name);
-        self.question.validate(&what, sensors)?;
-        self.answer.validate(&what)?;
+        // The context is written out only for a spec that fails.
+        if self.check("", sensors).is_ok() {
+            return Ok(());
+        }
+        self.check(&format!("demon {index} ('{}')", self.name), sensors)
+    }
+
+    fn check(&self, what: &str, sensors: usize) -> Result<()> {
+        self.question.validate(what, sensors)?;
+        self.answer.validate(what)?;
         if !self.answer.learner.off_policy() && !self.question.policy.is_on_policy() {
             return Err(Error::invalid(
                 format!("{what}: learner"),

@@ -3,7 +3,7 @@
 //!
 //! | level | loads (ms) | Exp. 1 trials x episodes | Exp. 2 participants | Hallway trials |
 //! |---|---|---|---|---|
-//! | `quick` (default) | 0, 5, 10, 25, 50 | 2 x 20 | 1 | 1, at 25 and 50 ms |
+//! | `quick` (default) | 0, 5, 10, 25, 50 | 1 x 20 | 1 | 1, at 25 and 50 ms |
 //! | `paper` | 0, 5, 10, 25, 50 | 30 x 20 | 4 | 5, at 5 to 50 ms |
 //! | `full` | 0, 50, 100, 250, 500 | 30 x 20 | 4 | 5, at 50 to 500 ms |
 //!
@@ -86,7 +86,9 @@ impl Protocol {
             name: "quick".into(),
             targets_ms: vec![0.0, 5.0, 10.0, 25.0, 50.0],
             schedules: Schedule::ALL.to_vec(),
-            trials: 2,
+            // One trial: with a first build, a run from a fresh clone stays
+            // within six minutes on a 2-core machine.
+            trials: 1,
             episodes: 20,
             scored_last: 10,
             // The range takes 0.3 s, the onset comes 50 to 150 ms after the

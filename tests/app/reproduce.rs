@@ -263,8 +263,12 @@ fn a_run_holds_a_load_far_off_its_target_by_rebuilding_its_horde_between_rounds(
     let root = tempfile_dir("hold");
     // 20,000 demons step 20 times or more slower than the 0.05 ms target.
     calibrated_to(&root, 20_000);
-    let mut opts = options(&root, Shard::ALL);
-    opts.hold = true;
+    let opts_at = |dir: &Path| {
+        let mut o = options(dir, Shard::ALL);
+        o.hold = true;
+        o
+    };
+    let opts = opts_at(&root);
     let Outcome::Complete(summary) = reproduce(&opts, &mut Quiet).unwrap() else {
         panic!("the run completes");
     };
@@ -303,6 +307,30 @@ fn a_run_holds_a_load_far_off_its_target_by_rebuilding_its_horde_between_rounds(
     assert!(rounds[5] <= 20_000 / 4, "{rounds:?}");
     let c = &summary.calibration[1];
     assert_eq!((c.demons_min, c.demons_max), (rounds[5], 20_000), "{c:?}");
+    // A held run stopped part way resumes each load at the count it reached.
+    let resumed = tempfile_dir("hold-resume");
+    calibrated_to(&resumed, 20_000);
+    let mut first = StopAfter {
+        after: 3,
+        seen: vec![],
+    };
+    reproduce(&opts_at(&resumed), &mut first).unwrap();
+    let t0 = UnitId {
+        experiment: Experiment::Exp1,
+        load: 1,
+        trial: 0,
+    };
+    let done = RunDir::new(&resumed).units().unwrap();
+    let reached = done[&t0]
+        .episodes
+        .iter()
+        .max_by_key(|r| r.episode)
+        .unwrap()
+        .demons;
+    assert!(reached < 20_000, "{reached}");
+    reproduce(&opts_at(&resumed), &mut Quiet).unwrap();
+    let t1 = UnitId { trial: 1, ..t0 };
+    assert_eq!(RunDir::new(&resumed).units().unwrap()[&t1].demons, reached);
     // Fixed counts keep the calibrated count in every episode.
     let fixed = tempfile_dir("fixed");
     calibrated_to(&fixed, 2_000);

@@ -97,7 +97,8 @@ pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
 }
 
 /// The demon count whose measured step is nearest `target_ms`, stopping at
-/// one within `tolerance` (relative): starting at `guess`, rescaled by target / measured until the target is bracketed,
+/// one within `tolerance` (relative): starting at `guess`, rescaled by
+/// target / measured until the target is bracketed,
 /// then interpolated within the bracket (the step grows with the count, but
 /// not in proportion: its slope rises as the weights leave the caches).
 pub(crate) fn pick(

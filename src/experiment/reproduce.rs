@@ -16,8 +16,8 @@
 //!
 //! Steps held at their targets: this machine's step at a fixed count drifts
 //! by 10% to 25% from one minute to the next, so between a trial's rounds
-//! ([`Hold`]) a load whose latest rounds stepped more than 5% off its target
-//! is rebuilt at the count that brings it back. Every schedule of a round
+//! ([`Hold`]) a load whose latest rounds put its step more than 6% off its
+//! target is rebuilt at the count that brings it back. Every schedule of a round
 //! has the same horde; each episode's row records its count.
 
 use std::collections::BTreeMap;
@@ -349,18 +349,18 @@ pub(crate) fn held_count(demons: usize, target_ms: f64, measured_ms: f64) -> Opt
     if demons == 0 || target_ms <= 0.0 || !(measured_ms > 0.0 && measured_ms.is_finite()) {
         return None;
     }
-    let ratio = target_ms / measured_ms;
-    if (1.0 / ratio - 1.0).abs() <= HOLD_TOLERANCE {
+    if (measured_ms / target_ms - 1.0).abs() <= HOLD_TOLERANCE {
         return None;
     }
-    let next = ((demons as f64 * ratio.clamp(0.5, 2.0)).round() as usize).max(1);
+    let ratio = (target_ms / measured_ms).clamp(0.5, 2.0);
+    let next = ((demons as f64 * ratio).round() as usize).max(1);
     (next != demons).then_some(next)
 }
 
 /// Holds a load's learning step at its target between a trial's rounds.
-/// After each round from the [`HOLD_FIRST`]th to the last but one, the step per demon is read
-/// as the median over the sequential orders' episodes of the latest
-/// [`HOLD_ROUNDS`] rounds (each episode's median step over its count), and
+/// After each round from the [`HOLD_FIRST`]th to the last but one, the step
+/// per demon is read as the median over the sequential orders' episodes of
+/// the latest [`HOLD_ROUNDS`] rounds (each episode's median step over its count), and
 /// where the step it gives at the current count asks [`held_count`] for
 /// another, the agent's horde is rebuilt at that count (the old one freed
 /// first, the new one resident and warmed as every unit's is). A single
@@ -376,7 +376,7 @@ struct Hold<'a> {
 }
 
 impl Hold<'_> {
-    fn after_round(&mut self, agent: &mut Agent, episodes: &[Vec<EpisodeRecord>]) -> Result<()> {
+    fn after_round(&self, agent: &mut Agent, episodes: &[Vec<EpisodeRecord>]) -> Result<()> {
         let rounds = episodes.iter().map(Vec::len).min().unwrap_or(0);
         if rounds < HOLD_FIRST || rounds == self.rounds {
             return Ok(());
@@ -504,7 +504,7 @@ impl Runner<'_> {
             horde,
             AgentParams::default(),
         )?;
-        let mut hold = Hold {
+        let hold = Hold {
             preset: &self.preset,
             target_ms: if self.hold {
                 p.targets_ms[id.load]

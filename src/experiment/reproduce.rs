@@ -616,8 +616,8 @@ mod tests {
     use super::held_count;
 
     #[test]
-    fn a_count_is_held_in_proportion_beyond_five_percent_and_at_most_doubled_or_halved() {
-        // Within 5% either way: kept.
+    fn a_count_is_held_in_proportion_beyond_six_percent_and_at_most_doubled_or_halved() {
+        // Within 6% either way: kept.
         for measured in [9.6, 10.0, 10.4] {
             assert_eq!(held_count(1_000, 10.0, measured), None, "{measured}");
         }

@@ -14,6 +14,7 @@ pub(crate) use super::group::Member;
 use super::gtd::Gtd;
 use super::half;
 use super::kernels;
+use super::lanes::{LaneStep, Lanes, lanes_delta, lanes_update};
 use super::rounding::{
     F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
@@ -69,6 +70,15 @@ pub(crate) struct Block {
     pub froze: bool,
     /// The emulated 16-bit store's rounding, if the weights are held so.
     pub rounder: Option<Rounder>,
+    /// Demons frozen (those with `nonfinite` set).
+    pub frozen: usize,
+    /// alpha_t of each demon for `alpha_for` active features.
+    alpha_now: Vec<f64>,
+    alpha_for: Option<usize>,
+    /// This step's c + (1 - gamma) z, A and B of each demon (`learn_all`).
+    cz: Vec<f64>,
+    ta: Vec<f64>,
+    tb: Vec<f64>,
 }
 
 /// The bound below which a write need not be checked: the limit, less room
@@ -176,6 +186,12 @@ impl Block {
             r_max: 0.0,
             froze: false,
             rounder: None,
+            frozen: 0,
+            alpha_now: vec![0.0; len],
+            alpha_for: None,
+            cz: vec![0.0; len],
+            ta: vec![0.0; len],
+            tb: vec![0.0; len],
         };
         for m in members {
             block.ids.push(m.id);
@@ -292,7 +308,9 @@ impl Block {
         ] {
             v[slot] = 0.0;
         }
-        self.nonfinite[slot] = None;
+        if self.nonfinite[slot].take().is_some() {
+            self.frozen -= 1;
+        }
     }
 
     /// R'_k of epoch k (deferred groups).
@@ -367,6 +385,7 @@ impl Block {
         if self.nonfinite[i].is_none() {
             self.nonfinite[i] = Some(step);
             self.froze = true;
+            self.frozen += 1;
         }
     }
 
@@ -486,38 +505,11 @@ impl Block {
         self.sum_columns(input.x_next);
         input.lap(&mut clock, |p| &p.pass1);
         let dutch = view.learner == Learner::TrueOnline;
-        // The largest |A_i|, |B_i| and |S_i| (all finite here), for the write's bound.
-        let (mut a_max, mut b_max, mut s_max) = (0.0f64, 0.0f64, 0.0f64);
-        for i in 0..self.len {
-            let v_next = self.acc[i] + plan.x_hat * self.s[i];
-            let delta = self.td_error(i, v_next, view.sig.gamma, input);
-            let (a, b) = if dutch {
-                let dv = self.v[i] - self.v_old[i];
-                (delta + dv, -plan.alpha_t * dv)
-            } else {
-                (self.alpha_at(i, input.active_now) * delta, 0.0)
-            };
-            // S_i += P a moves W by a e_t (deferred); void, S_i stays as it is.
-            let s_next = if deferred {
-                self.s[i] + plan.p * a
-            } else {
-                0.0
-            };
-            let (a, b) = match self.contain(i, input.step, [a, b, s_next]) {
-                Some([a, b, s_next]) => {
-                    self.s[i] = s_next;
-                    (a, b)
-                }
-                None => (0.0, 0.0),
-            };
-            self.v[i] = v_next + a * plan.ex + b * plan.overlap;
-            self.v_old[i] = v_next;
-            self.a32[i] = a as f32;
-            self.b32[i] = b as f32;
-            a_max = a_max.max(a.abs());
-            b_max = b_max.max(b.abs());
-            s_max = s_max.max(self.s[i].abs());
-        }
+        let gamma = view.sig.gamma;
+        let (mut a_max, b_max, s_max) = match self.learn_all(plan, gamma, dutch, deferred, input) {
+            Some(maxes) => maxes,
+            None => self.learn_each(plan, gamma, dutch, deferred, input),
+        };
         if deferred && !plan.fold {
             // Pass 2 moves S into U on the trace's changed columns.
             for (a, &s) in self.a32.iter_mut().zip(&self.s) {
@@ -566,6 +558,123 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.pass2);
         self.after_step(view, input, clock);
+    }
+
+    /// The per-demon part of a step, demon by demon: delta_i, A_i (and B_i for
+    /// true online) and S_i, each demon contained on its own. Returns the
+    /// largest |A_i|, |B_i| and |S_i|.
+    fn learn_each(
+        &mut self,
+        plan: &super::trace::Plan,
+        gamma: f64,
+        dutch: bool,
+        deferred: bool,
+        input: &StepInput<'_>,
+    ) -> (f64, f64, f64) {
+        // The largest |A_i|, |B_i| and |S_i| (all finite here), for the write's bound.
+        let (mut a_max, mut b_max, mut s_max) = (0.0f64, 0.0f64, 0.0f64);
+        for i in 0..self.len {
+            let v_next = self.acc[i] + plan.x_hat * self.s[i];
+            let delta = self.td_error(i, v_next, gamma, input);
+            let (a, b) = if dutch {
+                let dv = self.v[i] - self.v_old[i];
+                (delta + dv, -plan.alpha_t * dv)
+            } else {
+                (self.alpha_at(i, input.active_now) * delta, 0.0)
+            };
+            // S_i += P a moves W by a e_t (deferred); void, S_i stays as it is.
+            let s_next = if deferred {
+                self.s[i] + plan.p * a
+            } else {
+                0.0
+            };
+            let (a, b) = match self.contain(i, input.step, [a, b, s_next]) {
+                Some([a, b, s_next]) => {
+                    self.s[i] = s_next;
+                    (a, b)
+                }
+                None => (0.0, 0.0),
+            };
+            self.v[i] = v_next + a * plan.ex + b * plan.overlap;
+            self.v_old[i] = v_next;
+            self.a32[i] = a as f32;
+            self.b32[i] = b as f32;
+            a_max = a_max.max(a.abs());
+            b_max = b_max.max(b.abs());
+            s_max = s_max.max(self.s[i].abs());
+        }
+        (a_max, b_max, s_max)
+    }
+
+    /// [`learn_each`](Self::learn_each) for a block none of whose demons is
+    /// frozen, in whole-block passes over its lanes ([`super::lanes`]):
+    /// the same arithmetic on every lane, so the same bits. Returns None,
+    /// having changed nothing that `learn_each` reads, if a demon's delta or
+    /// update is not finite this step (`learn_each` then freezes it).
+    fn learn_all(
+        &mut self,
+        plan: &super::trace::Plan,
+        gamma: f64,
+        dutch: bool,
+        deferred: bool,
+        input: &StepInput<'_>,
+    ) -> Option<(f64, f64, f64)> {
+        if self.frozen > 0 {
+            return None;
+        }
+        if self.alpha_for != Some(input.active_now) {
+            for i in 0..self.len {
+                self.alpha_now[i] = self.alpha_at(i, input.active_now);
+            }
+            self.alpha_for = Some(input.active_now);
+        }
+        let o = input.observation;
+        for ((cz, c), t) in self.cz.iter_mut().zip(&self.cumulant).zip(&self.terminal) {
+            // c + (1 - gamma) z, added as td_error adds them.
+            let z = if gamma < 1.0 {
+                (1.0 - gamma) * t.eval(o)
+            } else {
+                0.0
+            };
+            *cz = c.eval(o) + z;
+        }
+        let k = LaneStep {
+            gamma,
+            x_hat: plan.x_hat,
+            p: plan.p,
+            alpha_t: plan.alpha_t,
+            dutch,
+            deferred,
+        };
+        let lanes = Lanes {
+            acc: &self.acc,
+            s: &self.s,
+            v: &self.v,
+            v_old: &self.v_old,
+            cz: &self.cz,
+            alpha: &self.alpha_now,
+        };
+        let mut bad = 0;
+        lanes_delta(
+            &lanes,
+            k,
+            &mut self.delta,
+            &mut self.ta,
+            &mut self.tb,
+            &mut bad,
+        );
+        if bad != 0 {
+            return None;
+        }
+        lanes_update(
+            k,
+            (input.ude_rate, plan.ex, plan.overlap),
+            (&self.acc, &self.delta, &self.ta, &self.tb),
+            (&mut self.s, &mut self.v, &mut self.v_old),
+            (&mut self.a32, &mut self.b32),
+            (&mut self.delta_mean, &mut self.delta_sq),
+        );
+        Some((max_abs(&self.ta), max_abs(&self.tb), max_abs(&self.s)))
     }
 
     /// Pass 2 of the f16 store: the same writes as the f32 path, each a
@@ -685,5 +794,109 @@ impl Block {
             max_abs32(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs32(&g.h)))
         };
         self.r_max = max_abs(&self.r);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    /// A block of 37 demons (a vector's tail included) in a random state.
+    fn block(seed: u64) -> Block {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
+        let members = (0..37)
+            .map(|id| Member {
+                id,
+                cumulant: if id % 3 == 0 {
+                    Cumulant::Sensor(id % 4)
+                } else {
+                    Cumulant::Above {
+                        sensor: id % 4,
+                        threshold: 0.5,
+                    }
+                },
+                terminal: Cumulant::Constant(id as f64 / 10.0),
+                step_size: if id % 2 == 0 {
+                    StepSize::Fixed(0.1)
+                } else {
+                    StepSize::PerActive(0.3)
+                },
+                secondary_step_size: StepSize::Fixed(0.0),
+            })
+            .collect();
+        let mut b = Block::new(members, 8, false, true, false);
+        for v in [
+            &mut b.acc,
+            &mut b.s,
+            &mut b.v,
+            &mut b.v_old,
+            &mut b.delta_mean,
+            &mut b.delta_sq,
+        ] {
+            v.iter_mut().for_each(|x| *x = rng.random_range(-2.0..2.0));
+        }
+        b
+    }
+
+    /// The whole-block pass against the demon-by-demon one (the code every
+    /// frozen block runs, and the per-demon reference's arithmetic): the same
+    /// bits in every number a step leaves, for TD and true online, deferred
+    /// and direct; and a NaN in one demon's update leaves the whole-block pass
+    /// with nothing changed that the demon-by-demon pass reads.
+    #[test]
+    fn the_whole_block_pass_leaves_the_bits_of_the_demon_by_demon_pass() {
+        let observation = [0.3, 0.7, 0.1, 0.9];
+        let input = StepInput {
+            x: &[],
+            x_next: &[],
+            active_now: 5,
+            observation: &observation,
+            step: 3,
+            ude_rate: 0.01,
+            phases: None,
+        };
+        let mut plan = super::super::trace::Plan::default();
+        (plan.x_hat, plan.p, plan.ex, plan.overlap, plan.alpha_t) = (1.7, 0.6, 0.9, 3.0, 0.05);
+        let state = |b: &Block| {
+            let all = [&b.s, &b.v, &b.v_old, &b.delta, &b.delta_mean, &b.delta_sq];
+            let mut bits: Vec<u64> = all
+                .iter()
+                .flat_map(|v| v.iter().map(|x| x.to_bits()))
+                .collect();
+            bits.extend(b.a32.iter().chain(&b.b32).map(|x| u64::from(x.to_bits())));
+            bits
+        };
+        for (dutch, deferred, gamma) in [(false, true, 0.9), (false, false, 0.0), (true, true, 1.0)]
+        {
+            let (mut fast, mut each) = (block(1), block(1));
+            let got = fast.learn_all(&plan, gamma, dutch, deferred, &input);
+            let want = each.learn_each(&plan, gamma, dutch, deferred, &input);
+            let bits = |(a, b, s): (f64, f64, f64)| [a.to_bits(), b.to_bits(), s.to_bits()];
+            assert_eq!(got.map(bits), Some(bits(want)), "{dutch} {deferred}");
+            assert_eq!(state(&fast), state(&each), "{dutch} {deferred}");
+            assert!(each.nonfinite.iter().all(Option::is_none));
+        }
+        let (mut fast, mut each) = (block(2), block(2));
+        fast.acc[20] = f64::NAN;
+        each.acc[20] = f64::NAN;
+        // Everything but delta (each pass writes its own) is as it was.
+        let without_delta = |mut bits: Vec<u64>| {
+            bits.drain(3 * 37..4 * 37);
+            bits
+        };
+        let before = without_delta(state(&fast));
+        assert!(fast.learn_all(&plan, 0.9, false, true, &input).is_none());
+        assert_eq!(without_delta(state(&fast)), before);
+        let maxes = fast.learn_each(&plan, 0.9, false, true, &input);
+        assert_eq!(maxes, each.learn_each(&plan, 0.9, false, true, &input));
+        assert_eq!(state(&fast), state(&each));
+        assert_eq!(fast.nonfinite[20], Some(3));
+        assert_eq!(fast.frozen, 1);
+        assert!(
+            fast.learn_all(&plan, 0.9, false, true, &input).is_none(),
+            "a frozen block goes demon by demon"
+        );
     }
 }

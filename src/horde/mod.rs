@@ -19,6 +19,7 @@ mod group;
 mod gtd;
 mod half;
 mod kernels;
+mod lanes;
 mod phases;
 mod reference;
 mod rounding;

@@ -262,6 +262,7 @@ impl Block {
         self.delta_mean.copy_from_slice(&s.delta_mean);
         self.delta_sq.copy_from_slice(&s.delta_sq);
         self.nonfinite.copy_from_slice(&s.nonfinite);
+        self.frozen = self.nonfinite.iter().filter(|f| f.is_some()).count();
         self.delta.copy_from_slice(&s.delta);
     }
 }

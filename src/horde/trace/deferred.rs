@@ -82,6 +82,7 @@ impl EpochTrace {
 
     /// Brings column j into the open epoch; if it carries deferred weight,
     /// records (j, c_j, slot of k_j) for the blocks' U_j += c_j R'_{k_j}.
+    #[inline]
     pub fn catch_up(&mut self, j: u32, out: &mut Folds) {
         let ju = j as usize;
         let k = self.epoch[ju];
@@ -221,9 +222,11 @@ impl Advance<'_> {
         } else {
             // ê_j += Δ_j on x_{t+1}; W stays fixed if U_j -= Δ_j S there.
             plan.scratch.clear();
+            // Accumulating and dutch increments are the same on every column.
+            let same = (self.rule != TraceRule::Replacing).then(|| increment(0.0) / p_next);
             for &j in x_next {
                 let v = tr.coef[j as usize];
-                let delta = increment(p_next * v) / p_next;
+                let delta = same.unwrap_or_else(|| increment(p_next * v) / p_next);
                 plan.scratch.push(-delta as f32);
                 tr.coef[j as usize] = v + delta;
             }

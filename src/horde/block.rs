@@ -22,11 +22,16 @@ use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
 
-/// A block of a group's demons: weights feature-major, n rows of `len` weights.
+/// A block of a group's demons: weights feature-major, a column of `stride`
+/// lanes per feature, the first `len` of them the demons'.
 pub(crate) struct Block {
     pub ids: Vec<usize>,
+    /// Demons.
     pub len: usize,
-    /// U (deferred) or W (direct), `features * len`, feature-major (empty
+    /// Lanes of a column (see [`stride`]): the lanes past `len` hold zeros
+    /// in every array the kernels read, so they stay zero and cost no result.
+    pub stride: usize,
+    /// U (deferred) or W (direct), `features * stride`, feature-major (empty
     /// for the f16 store).
     pub w: Columns,
     /// The same as f16 bit patterns, for the f16 store (empty otherwise).
@@ -39,7 +44,7 @@ pub(crate) struct Block {
     pub v_old: Vec<f64>,
     /// Deferred weight scalars.
     pub s: Vec<f64>,
-    /// Deferred: R'_k of each closed live epoch k, `len` at slot k % EPOCHS.
+    /// Deferred: R'_k of each closed live epoch k, `stride` at slot k % EPOCHS.
     pub r: Vec<f64>,
     pub alpha: Vec<f64>,
     pub per_active: Vec<bool>,
@@ -79,6 +84,20 @@ pub(crate) struct Block {
     cz: Vec<f64>,
     ta: Vec<f64>,
     tb: Vec<f64>,
+}
+
+/// Lanes of a column for a block of `len` demons: `len` rounded up to a
+/// whole number of 64-byte lines of f32 (16 lanes), so that every column
+/// starts on a line and the kernels' vector loops have no scalar tail, where
+/// that adds at most an eighth (blocks of 128 demons or more); `len` itself
+/// below. On nexting at 100,000 demons, blocks of 1,136 demons (whole lines)
+/// had bound ratios 4 to 9% lower than blocks of 1,111 and 1,112.
+pub(crate) fn stride(len: usize) -> usize {
+    if len >= 128 {
+        len.next_multiple_of(16)
+    } else {
+        len
+    }
 }
 
 /// The bound below which a write need not be checked: the limit, less room
@@ -153,22 +172,25 @@ impl Block {
     ) -> Self {
         let len = members.len();
         let half = half && !gtd;
+        // GTD's own buffers are per demon: its blocks are not padded.
+        let lanes = if gtd { len } else { stride(len) };
         let (n32, n16) = if half {
-            (0, features * len)
+            (0, features * lanes)
         } else {
-            (features * len, 0)
+            (features * lanes, 0)
         };
         let mut block = Block {
             gtd: gtd.then(|| Gtd::new(&members, features)),
             ids: Vec::with_capacity(len),
             len,
+            stride: lanes,
             w: Columns::zeroed(n32),
             w16: Columns::zeroed(n16),
             half,
             v: vec![0.0; len],
             v_old: vec![0.0; len],
-            s: vec![0.0; len],
-            r: vec![0.0; if deferred { EPOCHS as usize * len } else { 0 }],
+            s: vec![0.0; lanes],
+            r: vec![0.0; if deferred { EPOCHS as usize * lanes } else { 0 }],
             alpha: Vec::with_capacity(len),
             per_active: Vec::with_capacity(len),
             cumulant: Vec::with_capacity(len),
@@ -177,11 +199,11 @@ impl Block {
             delta_sq: vec![0.0; len],
             nonfinite: vec![None; len],
             delta: vec![0.0; len],
-            acc: vec![0.0; len],
-            a32: vec![0.0; len],
-            b32: vec![0.0; len],
-            bad: vec![0; len],
-            wide: vec![0.0; if half { len } else { 0 }],
+            acc: vec![0.0; lanes],
+            a32: vec![0.0; lanes],
+            b32: vec![0.0; lanes],
+            bad: vec![0; lanes],
+            wide: vec![0.0; if half { lanes } else { 0 }],
             w_max: 0.0,
             r_max: 0.0,
             froze: false,
@@ -233,7 +255,7 @@ impl Block {
 
     /// The weight of lane `slot` on column `j`, as stored (U for deferred groups).
     pub(crate) fn weight(&self, j: usize, slot: usize) -> f32 {
-        let k = j * self.len + slot;
+        let k = j * self.stride + slot;
         if self.half {
             f16_to_f32(self.w16[k])
         } else {
@@ -241,34 +263,55 @@ impl Block {
         }
     }
 
-    /// Every stored weight, as f32 (for checkpoints).
+    /// Every stored weight of the demons, as f32, column after column (for
+    /// checkpoints: `len` per column, whatever the stride).
     pub(crate) fn stored_weights(&self) -> std::borrow::Cow<'_, [f32]> {
+        let (len, stride) = (self.len, self.stride);
         if self.half {
-            std::borrow::Cow::Owned(self.w16.iter().map(|&h| f16_to_f32(h)).collect())
-        } else {
+            let demons = self.w16.chunks_exact(stride).flat_map(|c| &c[..len]);
+            std::borrow::Cow::Owned(demons.map(|&h| f16_to_f32(h)).collect())
+        } else if stride == len {
             std::borrow::Cow::Borrowed(&self.w)
+        } else {
+            let demons = self.w.chunks_exact(stride).flat_map(|c| &c[..len]);
+            std::borrow::Cow::Owned(demons.copied().collect())
         }
     }
 
-    /// Number of stored weights.
+    /// Number of stored weights of the demons (`features * len`).
     pub(crate) fn stored_len(&self) -> usize {
-        if self.half {
+        let stored = if self.half {
             self.w16.len()
         } else {
             self.w.len()
-        }
+        };
+        stored / self.stride.max(1) * self.len
     }
 
-    /// Takes stored weights back from f32 values (rounded to the nearest f16
-    /// for the f16 store, exact for values it wrote); any beyond its range is refused.
+    /// Takes stored weights back from f32 values as [`stored_weights`](Self::stored_weights)
+    /// gives them (rounded to the nearest f16 for the f16 store, exact for
+    /// values it wrote); any beyond its range is refused.
     pub(crate) fn set_stored_weights(&mut self, values: &[f32]) -> crate::error::Result<()> {
+        let (len, stride) = (self.len, self.stride);
         if !self.half {
-            self.w.copy_from_slice(values);
+            for (c, v) in self
+                .w
+                .chunks_exact_mut(stride)
+                .zip(values.chunks_exact(len.max(1)))
+            {
+                c[..len].copy_from_slice(v);
+            }
             return Ok(());
         }
         check_f16_range(values)?;
-        for (h, &v) in self.w16.iter_mut().zip(values) {
-            *h = f32_to_f16(f16_nearest(v));
+        for (c, v) in self
+            .w16
+            .chunks_exact_mut(stride)
+            .zip(values.chunks_exact(len.max(1)))
+        {
+            for (h, &v) in c.iter_mut().zip(v) {
+                *h = f32_to_f16(f16_nearest(v));
+            }
         }
         Ok(())
     }
@@ -281,21 +324,21 @@ impl Block {
 
     /// Zeroes one demon's weights and state and thaws it.
     pub fn reset(&mut self, slot: usize, features: usize) {
-        let len = self.len;
+        let stride = self.stride;
         for j in 0..features {
             if self.half {
-                self.w16[j * len + slot] = 0;
+                self.w16[j * stride + slot] = 0;
             } else {
-                self.w[j * len + slot] = 0.0;
+                self.w[j * stride + slot] = 0.0;
             }
         }
         if let Some(gtd) = &mut self.gtd {
             for j in 0..features {
-                gtd.h[j * len + slot] = 0.0;
+                gtd.h[j * stride + slot] = 0.0;
             }
             gtd.g[slot] = 0.0;
         }
-        for r in self.r.chunks_exact_mut(len) {
+        for r in self.r.chunks_exact_mut(stride) {
             r[slot] = 0.0;
         }
         for v in [
@@ -315,7 +358,7 @@ impl Block {
 
     /// R'_k of epoch k (deferred groups).
     pub(crate) fn ring(&self, k: u64) -> &[f64] {
-        &self.r[slot(k) as usize * self.len..][..self.len]
+        &self.r[slot(k) as usize * self.stride..][..self.len]
     }
 
     /// alpha_t of the demon at `slot` for a step with `active` active features.
@@ -404,27 +447,27 @@ impl Block {
 
     fn sum_columns(&mut self, x: &[u32]) {
         if self.half {
-            half::sum_columns(&self.w16, self.len, x, &mut self.acc, &mut self.a32);
+            half::sum_columns(&self.w16, self.stride, x, &mut self.acc, &mut self.a32);
         } else {
-            kernels::sum_columns(&self.w, self.len, x, &mut self.acc, &mut self.a32);
+            kernels::sum_columns(&self.w, self.stride, x, &mut self.acc, &mut self.a32);
         }
     }
 
     pub(crate) fn start(&mut self, x: &[u32], step: u64) {
         self.freeze_bad(step);
         if let Some(gtd) = &mut self.gtd {
-            kernels::sum_columns(&gtd.h, self.len, x, &mut self.acc, &mut self.a32);
-            gtd.g.copy_from_slice(&self.acc);
+            kernels::sum_columns(&gtd.h, self.stride, x, &mut self.acc, &mut self.a32);
+            gtd.g.copy_from_slice(&self.acc[..self.len]);
         }
         self.sum_columns(x);
-        self.v.copy_from_slice(&self.acc);
+        self.v.copy_from_slice(&self.acc[..self.len]);
         self.v_old.iter_mut().for_each(|v| *v = 0.0);
     }
 
     /// Rounds the columns just written to the block's store (a no-op for f32).
     fn round(&mut self, cols: &[u32]) {
         if let Some(r) = &mut self.rounder {
-            r.round(&mut self.w, self.len, cols);
+            r.round(&mut self.w, self.stride, cols);
         }
     }
 
@@ -434,7 +477,7 @@ impl Block {
             let pass = self.next_pass();
             half::fold_rows(
                 &mut self.w16,
-                self.len,
+                self.stride,
                 &f.cols,
                 &f.coef,
                 &f.slots,
@@ -448,7 +491,7 @@ impl Block {
             let bad = checked(&mut self.w_max, &mut self.bad, change);
             kernels::fold_rows(
                 &mut self.w,
-                self.len,
+                self.stride,
                 &f.cols,
                 &f.coef,
                 &f.slots,
@@ -471,20 +514,20 @@ impl Block {
     /// Closes the open epoch: R'_k += π(k, cur) S for the live epochs in
     /// `ring` (the closing one last, where R' = S), then S = 0.
     fn close_epoch(&mut self, ring: &[(u32, f64)]) {
-        let len = self.len;
+        let stride = self.stride;
         let Some((&(last, _), older)) = ring.split_last() else {
             return;
         };
         let mut r_max = max_abs(&self.s);
         for &(k, pi) in older {
-            let r = &mut self.r[k as usize * len..][..len];
+            let r = &mut self.r[k as usize * stride..][..stride];
             for (r, &s) in r.iter_mut().zip(&self.s) {
                 *r += pi * s;
             }
             r_max = r_max.max(max_abs(r));
         }
         self.r_max = r_max;
-        self.r[last as usize * len..][..len].copy_from_slice(&self.s);
+        self.r[last as usize * stride..][..stride].copy_from_slice(&self.s);
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
 
@@ -529,11 +572,18 @@ impl Block {
         }
         let bad = checked(&mut self.w_max, &mut self.bad, change);
         if plan.b.is_empty() {
-            kernels::axpy(&mut self.w, self.len, &plan.cols, &plan.a, &self.a32, bad);
+            kernels::axpy(
+                &mut self.w,
+                self.stride,
+                &plan.cols,
+                &plan.a,
+                &self.a32,
+                bad,
+            );
         } else {
             kernels::axpy2(
                 &mut self.w,
-                self.len,
+                self.stride,
                 &plan.cols,
                 (&plan.a, &self.a32),
                 (&plan.b, &self.b32),
@@ -546,7 +596,7 @@ impl Block {
             let bad = checked(&mut self.w_max, &mut self.bad, change);
             kernels::fold(
                 &mut self.w,
-                self.len,
+                self.stride,
                 &plan.fold_cols,
                 &plan.fold_a,
                 &self.s,
@@ -646,9 +696,10 @@ impl Block {
             dutch,
             deferred,
         };
+        let n = self.len;
         let lanes = Lanes {
-            acc: &self.acc,
-            s: &self.s,
+            acc: &self.acc[..n],
+            s: &self.s[..n],
             v: &self.v,
             v_old: &self.v_old,
             cz: &self.cz,
@@ -669,9 +720,9 @@ impl Block {
         lanes_update(
             k,
             (input.ude_rate, plan.ex, plan.overlap),
-            (&self.acc, &self.delta, &self.ta, &self.tb),
-            (&mut self.s, &mut self.v, &mut self.v_old),
-            (&mut self.a32, &mut self.b32),
+            (&self.acc[..n], &self.delta, &self.ta, &self.tb),
+            (&mut self.s[..n], &mut self.v, &mut self.v_old),
+            (&mut self.a32[..n], &mut self.b32[..n]),
             (&mut self.delta_mean, &mut self.delta_sq),
         );
         Some((max_abs(&self.ta), max_abs(&self.tb), max_abs(&self.s)))
@@ -684,7 +735,7 @@ impl Block {
         if plan.b.is_empty() {
             half::axpy(
                 &mut self.w16,
-                self.len,
+                self.stride,
                 &plan.cols,
                 &plan.a,
                 &self.a32,
@@ -695,7 +746,7 @@ impl Block {
         } else {
             half::axpy2(
                 &mut self.w16,
-                self.len,
+                self.stride,
                 &plan.cols,
                 (&plan.a, &self.a32),
                 (&plan.b, &self.b32),
@@ -708,7 +759,7 @@ impl Block {
             let pass = self.next_pass();
             half::fold(
                 &mut self.w16,
-                self.len,
+                self.stride,
                 &plan.fold_cols,
                 &plan.fold_a,
                 &self.s,
@@ -759,13 +810,13 @@ impl Block {
     /// and R': a demon frozen this way keeps exactly these f32 weights, since
     /// every later update of U scales its zero S. O(n), once per frozen demon.
     fn materialize(&mut self, i: usize, tr: &EpochTrace) {
-        let len = self.len;
+        let stride = self.stride;
         for j in 0..tr.coef.len() {
             let share = self.deferred_share(tr, j, i);
             if share == 0.0 {
                 continue;
             }
-            let k = j * len + i;
+            let k = j * stride + i;
             let moved = (f64::from(self.weight(j, i)) + share) as f32;
             // The kernels' rule: a weight beyond the limit keeps its last value.
             if self.half {
@@ -779,7 +830,7 @@ impl Block {
             }
         }
         self.s[i] = 0.0;
-        for r in self.r.chunks_exact_mut(len) {
+        for r in self.r.chunks_exact_mut(stride) {
             r[i] = 0.0;
         }
     }
@@ -803,10 +854,10 @@ mod tests {
     use rand::{RngExt, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
 
-    /// A block of 37 demons (a vector's tail included) in a random state.
-    fn block(seed: u64) -> Block {
+    /// A block of `n` demons in a random state.
+    fn block(seed: u64, n: usize) -> Block {
         let mut rng = Xoshiro256PlusPlus::seed_from_u64(seed);
-        let members = (0..37)
+        let members = (0..n)
             .map(|id| Member {
                 id,
                 cumulant: if id % 3 == 0 {
@@ -835,7 +886,9 @@ mod tests {
             &mut b.delta_mean,
             &mut b.delta_sq,
         ] {
-            v.iter_mut().for_each(|x| *x = rng.random_range(-2.0..2.0));
+            v[..n]
+                .iter_mut()
+                .for_each(|x| *x = rng.random_range(-2.0..2.0));
         }
         b
     }
@@ -843,8 +896,10 @@ mod tests {
     /// The whole-block pass against the demon-by-demon one (the code every
     /// frozen block runs, and the per-demon reference's arithmetic): the same
     /// bits in every number a step leaves, for TD and true online, deferred
-    /// and direct; and a NaN in one demon's update leaves the whole-block pass
-    /// with nothing changed that the demon-by-demon pass reads.
+    /// and direct, in a block of 37 demons (a vector's tail) and one of 150
+    /// (padded to 160 lanes, whose padding stays zero); and a NaN in one
+    /// demon's update leaves the whole-block pass with nothing changed that
+    /// the demon-by-demon pass reads.
     #[test]
     fn the_whole_block_pass_leaves_the_bits_of_the_demon_by_demon_pass() {
         let observation = [0.3, 0.7, 0.1, 0.9];
@@ -859,26 +914,50 @@ mod tests {
         };
         let mut plan = super::super::trace::Plan::default();
         (plan.x_hat, plan.p, plan.ex, plan.overlap, plan.alpha_t) = (1.7, 0.6, 0.9, 3.0, 0.05);
+        // s, v, v_old, delta, the UDE averages, A and B as f32: the demons' lanes.
         let state = |b: &Block| {
-            let all = [&b.s, &b.v, &b.v_old, &b.delta, &b.delta_mean, &b.delta_sq];
+            let n = b.len;
+            let all = [
+                &b.s[..n],
+                &b.v,
+                &b.v_old,
+                &b.delta,
+                &b.delta_mean,
+                &b.delta_sq,
+            ];
             let mut bits: Vec<u64> = all
                 .iter()
                 .flat_map(|v| v.iter().map(|x| x.to_bits()))
                 .collect();
-            bits.extend(b.a32.iter().chain(&b.b32).map(|x| u64::from(x.to_bits())));
+            bits.extend(
+                b.a32[..n]
+                    .iter()
+                    .chain(&b.b32[..n])
+                    .map(|x| u64::from(x.to_bits())),
+            );
             bits
         };
-        for (dutch, deferred, gamma) in [(false, true, 0.9), (false, false, 0.0), (true, true, 1.0)]
-        {
-            let (mut fast, mut each) = (block(1), block(1));
-            let got = fast.learn_all(&plan, gamma, dutch, deferred, &input);
-            let want = each.learn_each(&plan, gamma, dutch, deferred, &input);
-            let bits = |(a, b, s): (f64, f64, f64)| [a.to_bits(), b.to_bits(), s.to_bits()];
-            assert_eq!(got.map(bits), Some(bits(want)), "{dutch} {deferred}");
-            assert_eq!(state(&fast), state(&each), "{dutch} {deferred}");
-            assert!(each.nonfinite.iter().all(Option::is_none));
+        let padding_is_zero = |b: &Block| {
+            let n = b.len;
+            b.s[n..].iter().all(|&x| x == 0.0)
+                && b.a32[n..].iter().chain(&b.b32[n..]).all(|&x| x == 0.0)
+        };
+        assert_eq!((block(1, 37).stride, block(1, 150).stride), (37, 160));
+        for n in [37, 150] {
+            for (dutch, deferred, gamma) in
+                [(false, true, 0.9), (false, false, 0.0), (true, true, 1.0)]
+            {
+                let (mut fast, mut each) = (block(1, n), block(1, n));
+                let got = fast.learn_all(&plan, gamma, dutch, deferred, &input);
+                let want = each.learn_each(&plan, gamma, dutch, deferred, &input);
+                let bits = |(a, b, s): (f64, f64, f64)| [a.to_bits(), b.to_bits(), s.to_bits()];
+                assert_eq!(got.map(bits), Some(bits(want)), "{n} {dutch} {deferred}");
+                assert_eq!(state(&fast), state(&each), "{n} {dutch} {deferred}");
+                assert!(padding_is_zero(&fast) && padding_is_zero(&each));
+                assert!(each.nonfinite.iter().all(Option::is_none));
+            }
         }
-        let (mut fast, mut each) = (block(2), block(2));
+        let (mut fast, mut each) = (block(2, 37), block(2, 37));
         fast.acc[20] = f64::NAN;
         each.acc[20] = f64::NAN;
         // Everything but delta (each pass writes its own) is as it was.
@@ -898,5 +977,46 @@ mod tests {
             fast.learn_all(&plan, 0.9, false, true, &input).is_none(),
             "a frozen block goes demon by demon"
         );
+    }
+
+    /// A padded block hands out and takes back its demons' weights only,
+    /// column after column, in the f32 and the f16 store; the padding stays zero.
+    #[test]
+    fn a_padded_block_stores_and_returns_its_demons_weights_only() {
+        let (features, n) = (7, 150);
+        for half in [false, true] {
+            let members = (0..n).map(|id| Member {
+                id,
+                cumulant: Cumulant::Constant(0.0),
+                terminal: Cumulant::Constant(0.0),
+                step_size: StepSize::Fixed(0.1),
+                secondary_step_size: StepSize::Fixed(0.0),
+            });
+            let mut b = Block::new(members.collect(), features, false, true, half);
+            assert_eq!((b.len, b.stride, b.stored_len()), (n, 160, features * n));
+            // Values f16 holds exactly, so that both stores give them back.
+            let values: Vec<f32> = (0..features * n).map(|k| (k % 97) as f32 - 48.0).collect();
+            b.set_stored_weights(&values).unwrap();
+            assert_eq!(&b.stored_weights()[..], &values[..]);
+            assert_eq!(b.weight(5, 149), values[5 * n + 149]);
+            b.reset(149, features);
+            assert_eq!(b.weight(5, 149), 0.0);
+            assert_eq!(b.weight(5, 148), values[5 * n + 148]);
+            let padding = |k: usize| k % 160 >= n;
+            if half {
+                assert!(
+                    b.w16
+                        .iter()
+                        .enumerate()
+                        .all(|(k, &h)| !padding(k) || h == 0)
+                );
+            } else {
+                assert!(
+                    b.w.iter()
+                        .enumerate()
+                        .all(|(k, &w)| !padding(k) || w == 0.0)
+                );
+            }
+        }
     }
 }

@@ -207,8 +207,12 @@ impl Group {
                 let mut values = vec![0.0f32; b.stored_len()];
                 r.read_floats(&mut values)?;
                 b.set_stored_weights(&values)?;
-            } else {
+            } else if b.stride == b.len {
                 r.read_floats(&mut b.w)?;
+            } else {
+                let mut values = vec![0.0f32; b.stored_len()];
+                r.read_floats(&mut values)?;
+                b.set_stored_weights(&values)?;
             }
             match &mut b.gtd {
                 Some(g) => r.read_floats(&mut g.h)?,
@@ -225,7 +229,7 @@ impl Block {
         BlockState {
             v: Cow::Borrowed(&self.v),
             v_old: Cow::Borrowed(&self.v_old),
-            s: Cow::Borrowed(&self.s),
+            s: Cow::Borrowed(&self.s[..self.len]),
             r: closed.flat_map(|k| self.ring(k).iter().copied()).collect(),
             g: Cow::Borrowed(self.gtd.as_ref().map_or(&[], |g| &g.g)),
             delta_mean: Cow::Borrowed(&self.delta_mean),
@@ -249,13 +253,13 @@ impl Block {
     /// Copies `s` in (the shapes were checked), keeping this block's own
     /// buffers so that repeated loads do not fragment the heap.
     fn import(&mut self, s: &BlockState<'_>, closed: std::ops::Range<u64>) {
-        let len = self.len;
-        for (k, r) in closed.zip(s.r.chunks_exact(len)) {
-            self.r[slot(k) as usize * len..][..len].copy_from_slice(r);
+        let (len, stride) = (self.len, self.stride);
+        for (k, r) in closed.zip(s.r.chunks_exact(len.max(1))) {
+            self.r[slot(k) as usize * stride..][..len].copy_from_slice(r);
         }
         self.v.copy_from_slice(&s.v);
         self.v_old.copy_from_slice(&s.v_old);
-        self.s.copy_from_slice(&s.s);
+        self.s[..len].copy_from_slice(&s.s);
         if let Some(g) = &mut self.gtd {
             g.g.copy_from_slice(&s.g);
         }

@@ -132,6 +132,92 @@ fn run(method: TraceMethod, block: usize, threads: usize, off_policy: bool) {
 fn run_with(method: TraceMethod, block: usize, threads: usize, off_policy: bool, end_p: f64) {
     let mut rng = Lcg(7);
     let specs = random_demons(&mut rng, 300, off_policy);
+    let fast = compare(specs, method, block, threads, off_policy, end_p, &mut rng);
+    assert!(fast.groups().len() > 20, "the mix should make many groups");
+}
+
+/// Three groups of 150 demons (TD with accumulating and with replacing
+/// traces, off-policy where asked, and true online), cumulants and step
+/// sizes drawn as in [`random_demons`]: blocks of 150 demons, whose columns
+/// are padded to 160 lanes.
+fn large_groups(rng: &mut Lcg, off_policy: bool) -> Vec<DemonSpec> {
+    let gamma_fn = StateValue::custom(|o| if o[0] > 0.85 { 0.0 } else { 0.95 });
+    let lambda_fn = StateValue::custom(|o| 0.5 + 0.5 * o[1]);
+    let custom_cumulant = Cumulant::Custom(Arc::new(|o: &[f64]| o[0] * o[1] - 0.2));
+    (0..450)
+        .map(|i| {
+            let cumulant = match (rng.next() * 3.0) as usize {
+                0 => Cumulant::Sensor(rng.pick(&[0, 1, 2])),
+                1 => Cumulant::Above {
+                    sensor: rng.pick(&[0, 1, 2]),
+                    threshold: rng.next(),
+                },
+                _ => custom_cumulant.clone(),
+            };
+            let alpha = 0.002 + 0.005 * rng.next();
+            let (question, answer) = match i % 3 {
+                0 => (
+                    Question::new(cumulant, StateValue::Constant(0.9)),
+                    Answer::td(StateValue::Constant(0.7), StepSize::Fixed(alpha)),
+                ),
+                1 => {
+                    let policy = if off_policy {
+                        TargetPolicy::Fixed(1)
+                    } else {
+                        TargetPolicy::OnPolicy
+                    };
+                    let lambda = if off_policy {
+                        StateValue::Constant(0.5)
+                    } else {
+                        lambda_fn.clone()
+                    };
+                    (
+                        Question::new(cumulant, gamma_fn.clone()).with_policy(policy),
+                        Answer::td(lambda, StepSize::PerActive(10.0 * alpha))
+                            .with_learner(Learner::Td(Trace::Replacing)),
+                    )
+                }
+                _ => (
+                    Question::new(cumulant, StateValue::Constant(0.5))
+                        .with_terminal(Cumulant::Sensor(2)),
+                    Answer::td(StateValue::Constant(1.0), StepSize::Fixed(0.003))
+                        .with_learner(Learner::TrueOnline),
+                ),
+            };
+            DemonSpec::new(format!("demon {i}"), question, answer)
+        })
+        .collect()
+}
+
+/// Blocks of at least 128 demons have their columns padded to whole cache
+/// lines: the padding must change no demon's numbers.
+#[test]
+fn padded_blocks_match_reference() {
+    for (method, off_policy) in [
+        (TraceMethod::DEFERRED, false),
+        (TraceMethod::DEFERRED, true),
+        (TraceMethod::DIRECT, false),
+    ] {
+        let mut rng = Lcg(11);
+        let specs = large_groups(&mut rng, off_policy);
+        let fast = compare(specs, method, 150, 2, off_policy, 0.03, &mut rng);
+        assert_eq!(fast.groups().len(), 3);
+    }
+}
+
+/// Steps `specs` as a horde (`method`, blocks of at most `block` demons,
+/// `threads` threads) and as the per-demon reference over 1,000 steps with
+/// episodes ending with chance `end_p`, checking every prediction on every
+/// step and every weight at the end; returns the horde.
+fn compare(
+    specs: Vec<DemonSpec>,
+    method: TraceMethod,
+    block: usize,
+    threads: usize,
+    off_policy: bool,
+    end_p: f64,
+    rng: &mut Lcg,
+) -> Horde {
     let mut b = Horde::builder(coder())
         .trace_method(method)
         .block_demons(block)
@@ -140,7 +226,6 @@ fn run_with(method: TraceMethod, block: usize, threads: usize, off_policy: bool,
         b.add(s.clone()).unwrap();
     }
     let mut fast = b.build().unwrap();
-    assert!(fast.groups().len() > 20, "the mix should make many groups");
     let mut slow = ReferenceHorde::new(coder(), specs).unwrap();
 
     let mut o = vec![0.5; SENSORS];
@@ -206,6 +291,7 @@ fn run_with(method: TraceMethod, block: usize, threads: usize, off_policy: bool,
     eprintln!(
         "{method:?}, block {block}: worst relative prediction error {worst:.2e}, largest |v| {biggest:.1}"
     );
+    fast
 }
 
 #[test]

@@ -9,14 +9,18 @@ use super::kernels::dispatch;
 /// What every lane of a step shares.
 #[derive(Clone, Copy)]
 pub(crate) struct LaneStep {
+    /// gamma(S_{t+1}).
     pub gamma: f64,
-    /// x̂ (deferred groups; 0 for direct ones, whose S is 0).
+    /// x̂: v' = U x_{t+1} + x̂ S (S is 0 in direct groups).
     pub x_hat: f64,
     /// P (deferred groups).
     pub p: f64,
     /// alpha_t (true online).
     pub alpha_t: f64,
+    /// True online: A = delta + v - v_old and B = -alpha_t (v - v_old);
+    /// otherwise A = alpha delta and B = 0.
     pub dutch: bool,
+    /// The group defers its trace: S' = S + P A (otherwise S stays 0).
     pub deferred: bool,
 }
 

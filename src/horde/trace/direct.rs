@@ -1,6 +1,6 @@
 //! The direct trace: e itself, sparse, as sorted columns and values.
 
-use super::{Advance, Plan, TraceRule, merge_cols};
+use super::{Advance, Plan, TraceRule, max_abs, merge_cols};
 
 /// The shared sparse trace: e_j = val_j for j in idx (sorted).
 #[derive(Clone, Debug, Default)]
@@ -120,6 +120,12 @@ impl Advance<'_> {
             plan.a.extend(tr.val.iter().map(|&v| v as f32));
         }
         let increment = self.increment(beta, plan.ex);
+        if beta == 0.0 && drop_at_most >= 0.0 && max_abs(&tr.val).is_finite() {
+            // No continuation: every entry decays to (a signed) 0, which is
+            // dropped off x_{t+1} and gives 0 + increment(0) on it.
+            tr.restart(x_next, 0.0 + increment(0.0));
+            return;
+        }
         tr.merge(
             x_next,
             |e| beta * e,

@@ -33,12 +33,13 @@ fn bits(h: &Horde) -> Vec<u64> {
     v
 }
 
+/// 900 nexting demons: six blocks of 150, their columns padded to 160 lanes.
 #[test]
 fn resuming_from_a_checkpoint_continues_bit_identically() {
     let path = dir("resume").join("horde.ckpt");
     let mut sensors = Sensors::new(3);
     let obs: Vec<Vec<f64>> = (0..400).map(|_| sensors.step().to_vec()).collect();
-    let mut straight = nexting(600);
+    let mut straight = nexting(900);
     straight.start(&obs[0]).unwrap();
     for (t, o) in obs.iter().enumerate().skip(1) {
         straight.step(o, t % 150 == 149).unwrap();
@@ -46,7 +47,7 @@ fn resuming_from_a_checkpoint_continues_bit_identically() {
             straight.save_checkpoint(&path).unwrap();
         }
     }
-    let mut resumed = nexting(600);
+    let mut resumed = nexting(900);
     resumed.load_checkpoint(&path).unwrap();
     assert_eq!(resumed.steps(), 200);
     for (t, o) in obs.iter().enumerate().skip(201) {
@@ -58,6 +59,7 @@ fn resuming_from_a_checkpoint_continues_bit_identically() {
     );
 }
 
+/// As above, in the f16 store (blocks of 150 demons, padded to 160 lanes).
 #[test]
 fn an_f16_horde_resumes_bit_identically_and_its_rounding_does_not_restart() {
     use horde::horde::WeightStore;
@@ -65,7 +67,7 @@ fn an_f16_horde_resumes_bit_identically_and_its_rounding_does_not_restart() {
         let mut b = Horde::builder(workload::tile_coder())
             .threads(2)
             .weight_store(WeightStore::F16);
-        for s in workload::demons(600, 2) {
+        for s in workload::demons(900, 2) {
             b.add(s).unwrap();
         }
         b.build().unwrap()
@@ -91,7 +93,7 @@ fn an_f16_horde_resumes_bit_identically_and_its_rounding_does_not_restart() {
         "the resumed f16 run diverged"
     );
     // The f16 run is not the f32 run: the store rounds.
-    let mut exact = nexting(600);
+    let mut exact = nexting(900);
     exact.start(&obs[0]).unwrap();
     for (t, o) in obs.iter().enumerate().skip(1) {
         exact.step(o, t % 150 == 149).unwrap();

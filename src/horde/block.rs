@@ -548,10 +548,10 @@ impl Block {
         self.sum_columns(input.x_next);
         input.lap(&mut clock, |p| &p.pass1);
         let dutch = view.learner == Learner::TrueOnline;
-        let gamma = view.sig.gamma;
-        let (mut a_max, b_max, s_max) = match self.learn_all(plan, gamma, dutch, deferred, input) {
+        let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, dutch, deferred);
+        let (mut a_max, b_max, s_max) = match self.learn_all(k, input) {
             Some(maxes) => maxes,
-            None => self.learn_each(plan, gamma, dutch, deferred, input),
+            None => self.learn_each(k, input),
         };
         if deferred && !plan.fold {
             // Pass 2 moves S into U on the trace's changed columns.
@@ -613,31 +613,20 @@ impl Block {
     /// The per-demon part of a step, demon by demon: delta_i, A_i (and B_i for
     /// true online) and S_i, each demon contained on its own. Returns the
     /// largest |A_i|, |B_i| and |S_i|.
-    fn learn_each(
-        &mut self,
-        plan: &super::trace::Plan,
-        gamma: f64,
-        dutch: bool,
-        deferred: bool,
-        input: &StepInput<'_>,
-    ) -> (f64, f64, f64) {
+    fn learn_each(&mut self, k: LaneStep, input: &StepInput<'_>) -> (f64, f64, f64) {
         // The largest |A_i|, |B_i| and |S_i| (all finite here), for the write's bound.
         let (mut a_max, mut b_max, mut s_max) = (0.0f64, 0.0f64, 0.0f64);
         for i in 0..self.len {
-            let v_next = self.acc[i] + plan.x_hat * self.s[i];
-            let delta = self.td_error(i, v_next, gamma, input);
-            let (a, b) = if dutch {
+            let v_next = self.acc[i] + k.x_hat * self.s[i];
+            let delta = self.td_error(i, v_next, k.gamma, input);
+            let (a, b) = if k.dutch {
                 let dv = self.v[i] - self.v_old[i];
-                (delta + dv, -plan.alpha_t * dv)
+                (delta + dv, -k.alpha_t * dv)
             } else {
                 (self.alpha_at(i, input.active_now) * delta, 0.0)
             };
             // S_i += P a moves W by a e_t (deferred); void, S_i stays as it is.
-            let s_next = if deferred {
-                self.s[i] + plan.p * a
-            } else {
-                0.0
-            };
+            let s_next = if k.deferred { self.s[i] + k.p * a } else { 0.0 };
             let (a, b) = match self.contain(i, input.step, [a, b, s_next]) {
                 Some([a, b, s_next]) => {
                     self.s[i] = s_next;
@@ -645,7 +634,7 @@ impl Block {
                 }
                 None => (0.0, 0.0),
             };
-            self.v[i] = v_next + a * plan.ex + b * plan.overlap;
+            self.v[i] = v_next + a * k.ex + b * k.overlap;
             self.v_old[i] = v_next;
             self.a32[i] = a as f32;
             self.b32[i] = b as f32;
@@ -661,14 +650,7 @@ impl Block {
     /// the same arithmetic on every lane, so the same bits. Returns None,
     /// having changed nothing that `learn_each` reads, if a demon's delta or
     /// update is not finite this step (`learn_each` then freezes it).
-    fn learn_all(
-        &mut self,
-        plan: &super::trace::Plan,
-        gamma: f64,
-        dutch: bool,
-        deferred: bool,
-        input: &StepInput<'_>,
-    ) -> Option<(f64, f64, f64)> {
+    fn learn_all(&mut self, k: LaneStep, input: &StepInput<'_>) -> Option<(f64, f64, f64)> {
         if self.frozen > 0 {
             return None;
         }
@@ -681,21 +663,13 @@ impl Block {
         let o = input.observation;
         for ((cz, c), t) in self.cz.iter_mut().zip(&self.cumulant).zip(&self.terminal) {
             // c + (1 - gamma) z, added as td_error adds them.
-            let z = if gamma < 1.0 {
-                (1.0 - gamma) * t.eval(o)
+            let z = if k.gamma < 1.0 {
+                (1.0 - k.gamma) * t.eval(o)
             } else {
                 0.0
             };
             *cz = c.eval(o) + z;
         }
-        let k = LaneStep {
-            gamma,
-            x_hat: plan.x_hat,
-            p: plan.p,
-            alpha_t: plan.alpha_t,
-            dutch,
-            deferred,
-        };
         let n = self.len;
         let lanes = Lanes {
             acc: &self.acc[..n],
@@ -719,7 +693,6 @@ impl Block {
         }
         lanes_update(
             k,
-            (input.ude_rate, plan.ex, plan.overlap),
             (&self.acc[..n], &self.delta, &self.ta, &self.tb),
             (&mut self.s[..n], &mut self.v, &mut self.v_old),
             (&mut self.a32[..n], &mut self.b32[..n]),
@@ -948,8 +921,9 @@ mod tests {
                 [(false, true, 0.9), (false, false, 0.0), (true, true, 1.0)]
             {
                 let (mut fast, mut each) = (block(1, n), block(1, n));
-                let got = fast.learn_all(&plan, gamma, dutch, deferred, &input);
-                let want = each.learn_each(&plan, gamma, dutch, deferred, &input);
+                let k = LaneStep::new(&plan, gamma, 0.01, dutch, deferred);
+                let got = fast.learn_all(k, &input);
+                let want = each.learn_each(k, &input);
                 let bits = |(a, b, s): (f64, f64, f64)| [a.to_bits(), b.to_bits(), s.to_bits()];
                 assert_eq!(got.map(bits), Some(bits(want)), "{n} {dutch} {deferred}");
                 assert_eq!(state(&fast), state(&each), "{n} {dutch} {deferred}");
@@ -966,15 +940,16 @@ mod tests {
             bits
         };
         let before = without_delta(state(&fast));
-        assert!(fast.learn_all(&plan, 0.9, false, true, &input).is_none());
+        let k = LaneStep::new(&plan, 0.9, 0.01, false, true);
+        assert!(fast.learn_all(k, &input).is_none());
         assert_eq!(without_delta(state(&fast)), before);
-        let maxes = fast.learn_each(&plan, 0.9, false, true, &input);
-        assert_eq!(maxes, each.learn_each(&plan, 0.9, false, true, &input));
+        let maxes = fast.learn_each(k, &input);
+        assert_eq!(maxes, each.learn_each(k, &input));
         assert_eq!(state(&fast), state(&each));
         assert_eq!(fast.nonfinite[20], Some(3));
         assert_eq!(fast.frozen, 1);
         assert!(
-            fast.learn_all(&plan, 0.9, false, true, &input).is_none(),
+            fast.learn_all(k, &input).is_none(),
             "a frozen block goes demon by demon"
         );
     }

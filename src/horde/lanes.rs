@@ -5,6 +5,7 @@
 //! kernels for the widest vector unit the CPU has ([`super::kernels`]).
 
 use super::kernels::dispatch;
+use super::trace::Plan;
 
 /// What every lane of a step shares.
 #[derive(Clone, Copy)]
@@ -17,11 +18,34 @@ pub(crate) struct LaneStep {
     pub p: f64,
     /// alpha_t (true online).
     pub alpha_t: f64,
+    /// e_t . x_{t+1} in true units.
+    pub ex: f64,
+    /// |x_t ∩ x_{t+1}| (true online).
+    pub overlap: f64,
+    /// Rate of the UDE averages.
+    pub ude_rate: f64,
     /// True online: A = delta + v - v_old and B = -alpha_t (v - v_old);
     /// otherwise A = alpha delta and B = 0.
     pub dutch: bool,
     /// The group defers its trace: S' = S + P A (otherwise S stays 0).
     pub deferred: bool,
+}
+
+impl LaneStep {
+    /// A step's shared quantities: its plan's, gamma(S_{t+1}) and the UDE rate.
+    pub fn new(plan: &Plan, gamma: f64, ude_rate: f64, dutch: bool, deferred: bool) -> Self {
+        LaneStep {
+            gamma,
+            x_hat: plan.x_hat,
+            p: plan.p,
+            alpha_t: plan.alpha_t,
+            ex: plan.ex,
+            overlap: plan.overlap,
+            ude_rate,
+            dutch,
+            deferred,
+        }
+    }
 }
 
 /// The lanes' state a step reads first.
@@ -80,11 +104,10 @@ fn delta_impl(
 
 /// Commits what [`lanes_delta`] computed: S' = S + P A (deferred; 0 for
 /// direct groups), v = v' + A e.x' + B overlap, v_old = v', A and B as f32
-/// for pass 2, and the UDE averages of delta at `rate`.
+/// for pass 2, and the UDE averages of delta.
 #[inline(always)]
 fn update_impl(
     k: LaneStep,
-    (rate, ex, overlap): (f64, f64, f64),
     (acc, delta, a, b): (&[f64], &[f64], &[f64], &[f64]),
     (s, v, v_old): (&mut [f64], &mut [f64], &mut [f64]),
     (a32, b32): (&mut [f32], &mut [f32]),
@@ -97,12 +120,12 @@ fn update_impl(
     for i in 0..n {
         let v_next = acc[i] + k.x_hat * s[i];
         s[i] = if k.deferred { s[i] + k.p * a[i] } else { 0.0 };
-        v[i] = v_next + a[i] * ex + b[i] * overlap;
+        v[i] = v_next + a[i] * k.ex + b[i] * k.overlap;
         v_old[i] = v_next;
         a32[i] = a[i] as f32;
         b32[i] = b[i] as f32;
-        mean[i] += rate * (delta[i] - mean[i]);
-        sq[i] += rate * (delta[i] * delta[i] - sq[i]);
+        mean[i] += k.ude_rate * (delta[i] - mean[i]);
+        sq[i] += k.ude_rate * (delta[i] * delta[i] - sq[i]);
     }
 }
 
@@ -112,5 +135,5 @@ dispatch!(
 );
 dispatch!(
     /// Commits every lane's step (see `update_impl`).
-    lanes_update => update_impl(k: LaneStep, c: (f64, f64, f64), r: (&[f64], &[f64], &[f64], &[f64]), st: (&mut [f64], &mut [f64], &mut [f64]), w: (&mut [f32], &mut [f32]), u: (&mut [f64], &mut [f64]))
+    lanes_update => update_impl(k: LaneStep, r: (&[f64], &[f64], &[f64], &[f64]), st: (&mut [f64], &mut [f64], &mut [f64]), w: (&mut [f32], &mut [f32]), u: (&mut [f64], &mut [f64]))
 );

@@ -25,6 +25,20 @@ fn coder() -> TileCoder {
         .unwrap()
 }
 
+/// One of the first `kinds` of: a sensor, a sensor above a threshold,
+/// `custom`, the constant 1.
+fn random_cumulant(rng: &mut Lcg, custom: &Cumulant, kinds: usize) -> Cumulant {
+    match (rng.next() * kinds as f64) as usize {
+        0 => Cumulant::Sensor(rng.pick(&[0, 1, 2])),
+        1 => Cumulant::Above {
+            sensor: rng.pick(&[0, 1, 2]),
+            threshold: rng.next(),
+        },
+        2 => custom.clone(),
+        _ => Cumulant::Constant(1.0),
+    }
+}
+
 fn random_demons(rng: &mut Lcg, count: usize, off_policy: bool) -> Vec<DemonSpec> {
     let soft = TargetPolicy::custom(|o, a| if (a == 0) == (o[2] > 0.5) { 0.7 } else { 0.3 });
     let policies = [
@@ -57,15 +71,7 @@ fn random_demons(rng: &mut Lcg, count: usize, off_policy: bool) -> Vec<DemonSpec
     let custom_cumulant = Cumulant::Custom(Arc::new(|o: &[f64]| o[0] * o[1] - 0.2));
     (0..count)
         .map(|i| {
-            let cumulant = match (rng.next() * 4.0) as usize {
-                0 => Cumulant::Sensor(rng.pick(&[0, 1, 2])),
-                1 => Cumulant::Above {
-                    sensor: rng.pick(&[0, 1, 2]),
-                    threshold: rng.next(),
-                },
-                2 => custom_cumulant.clone(),
-                _ => Cumulant::Constant(1.0),
-            };
+            let cumulant = random_cumulant(rng, &custom_cumulant, 4);
             let terminal = rng.pick(&[
                 Cumulant::Constant(0.0),
                 Cumulant::Constant(2.5),
@@ -146,14 +152,7 @@ fn large_groups(rng: &mut Lcg, off_policy: bool) -> Vec<DemonSpec> {
     let custom_cumulant = Cumulant::Custom(Arc::new(|o: &[f64]| o[0] * o[1] - 0.2));
     (0..450)
         .map(|i| {
-            let cumulant = match (rng.next() * 3.0) as usize {
-                0 => Cumulant::Sensor(rng.pick(&[0, 1, 2])),
-                1 => Cumulant::Above {
-                    sensor: rng.pick(&[0, 1, 2]),
-                    threshold: rng.next(),
-                },
-                _ => custom_cumulant.clone(),
-            };
+            let cumulant = random_cumulant(rng, &custom_cumulant, 3);
             let alpha = 0.002 + 0.005 * rng.next();
             let (question, answer) = match i % 3 {
                 0 => (

@@ -370,6 +370,17 @@ impl Block {
         }
     }
 
+    /// c + (1 - gamma) z of demon `i` on `observation`: the TD error's part
+    /// that does not depend on the weights.
+    fn cumulant_term(&self, i: usize, gamma: f64, observation: &[f64]) -> f64 {
+        let z = if gamma < 1.0 {
+            (1.0 - gamma) * self.terminal[i].eval(observation)
+        } else {
+            0.0
+        };
+        self.cumulant[i].eval(observation) + z
+    }
+
     /// delta_t of demon `i` given its v(x_{t+1}), recorded with its UDE
     /// averages: delta = c + (1 - gamma) z + gamma v' - v. A non-finite delta
     /// freezes the demon (see [`contain`](Self::contain)).
@@ -380,13 +391,7 @@ impl Block {
         gamma: f64,
         input: &StepInput<'_>,
     ) -> f64 {
-        let o = input.observation;
-        let z = if gamma < 1.0 {
-            (1.0 - gamma) * self.terminal[i].eval(o)
-        } else {
-            0.0
-        };
-        let delta = self.cumulant[i].eval(o) + z + gamma * v_next - self.v[i];
+        let delta = self.cumulant_term(i, gamma, input.observation) + gamma * v_next - self.v[i];
         self.delta[i] = delta;
         if !delta.is_finite() {
             self.freeze(i, input.step);
@@ -660,15 +665,8 @@ impl Block {
             }
             self.alpha_for = Some(input.active_now);
         }
-        let o = input.observation;
-        for ((cz, c), t) in self.cz.iter_mut().zip(&self.cumulant).zip(&self.terminal) {
-            // c + (1 - gamma) z, added as td_error adds them.
-            let z = if k.gamma < 1.0 {
-                (1.0 - k.gamma) * t.eval(o)
-            } else {
-                0.0
-            };
-            *cz = c.eval(o) + z;
+        for i in 0..self.len {
+            self.cz[i] = self.cumulant_term(i, k.gamma, input.observation);
         }
         let n = self.len;
         let lanes = Lanes {

@@ -118,6 +118,7 @@ fn update_impl(
     let (s, v, v_old) = (&mut s[..n], &mut v[..n], &mut v_old[..n]);
     let (a32, b32, mean, sq) = (&mut a32[..n], &mut b32[..n], &mut mean[..n], &mut sq[..n]);
     for i in 0..n {
+        // v' and S' again from what `delta_impl` read (the same bits), not stored.
         let v_next = acc[i] + k.x_hat * s[i];
         s[i] = if k.deferred { s[i] + k.p * a[i] } else { 0.0 };
         v[i] = v_next + a[i] * k.ex + b[i] * k.overlap;

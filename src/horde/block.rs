@@ -9,8 +9,8 @@
 //! 3. pass 2: for each planned column j, W[j] += a_j A + b_j B (an axpy).
 
 use super::columns::Columns;
-use super::group::GroupView;
 pub(crate) use super::group::Member;
+use super::group::{Epochs, GroupView};
 use super::gtd::Gtd;
 use super::half;
 use super::kernels;
@@ -542,7 +542,7 @@ impl Block {
             return self.step_gtd(view, input);
         }
         let plan = view.plan;
-        let deferred = view.epochs.is_some();
+        let deferred = !matches!(view.epochs, Epochs::Direct);
         self.writes_at(input.step, false);
         let mut clock = input.clock();
         if deferred {
@@ -750,16 +750,24 @@ impl Block {
         mut clock: Option<std::time::Instant>,
     ) {
         self.freeze_bad(input.step);
-        if std::mem::take(&mut self.froze)
-            && let Some(epochs) = view.epochs
-        {
+        match view.epochs {
+            Epochs::Now(epochs) => self.settle_frozen(input.step, epochs),
+            Epochs::Later => {}
+            Epochs::Direct => self.froze = false,
+        }
+        input.lap(&mut clock, |p| &p.epochs);
+    }
+
+    /// Moves the deferred weight of the demons frozen at `step` into U, with
+    /// `epochs` the group's trace as that step left it.
+    pub(crate) fn settle_frozen(&mut self, step: u64, epochs: &EpochTrace) {
+        if std::mem::take(&mut self.froze) {
             for i in 0..self.len {
-                if self.nonfinite[i] == Some(input.step) {
+                if self.nonfinite[i] == Some(step) {
                     self.materialize(i, epochs);
                 }
             }
         }
-        input.lap(&mut clock, |p| &p.epochs);
     }
 
     /// The part of demon i's weight on column j that the deferred trace

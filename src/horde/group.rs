@@ -127,7 +127,7 @@ impl Group {
         })
     }
 
-    fn trace_rule(&self) -> TraceRule {
+    pub fn trace_rule(&self) -> TraceRule {
         match self.key.learner {
             Learner::Td(Trace::Accumulating) => TraceRule::Accumulating,
             Learner::Td(Trace::Replacing) => TraceRule::Replacing,
@@ -198,7 +198,7 @@ impl Group {
             GroupView {
                 plan: &self.plan,
                 learner: self.key.learner,
-                epochs: self.trace.epochs(),
+                epochs: self.trace.epochs().map_or(Epochs::Direct, Epochs::Now),
                 sig,
             },
             &mut self.blocks,
@@ -226,13 +226,25 @@ impl Group {
     }
 }
 
+/// The group's trace as a block's step sees it.
+#[derive(Clone, Copy)]
+pub(crate) enum Epochs<'a> {
+    /// The trace is held directly.
+    Direct,
+    /// Deferred, as this step's plan left it (e_{t+1}).
+    Now(&'a EpochTrace),
+    /// Deferred, planned steps ahead already ([`super::recorded`]): the
+    /// demons frozen at this step wait for [`Block::settle_frozen`].
+    Later,
+}
+
 /// A group's read-only step data, shared by its blocks.
 #[derive(Clone, Copy)]
 pub(crate) struct GroupView<'a> {
     pub plan: &'a Plan,
     pub learner: Learner,
-    /// The deferred trace as the plan left it (e_{t+1}), if the group holds one.
-    pub epochs: Option<&'a EpochTrace>,
+    /// The deferred trace, if the group holds one.
+    pub epochs: Epochs<'a>,
     /// rho_t, gamma(S_{t+1}) and lambda(S_{t+1}).
     pub sig: Signals,
 }

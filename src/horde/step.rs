@@ -188,7 +188,7 @@ impl Horde {
     }
 
     /// Every group's rho_t, gamma and lambda for this step, checked.
-    fn evaluate_signals(
+    pub(super) fn evaluate_signals(
         &mut self,
         observation: &[f64],
         terminal: bool,

@@ -13,9 +13,9 @@ use horde::{DemonSpec, Horde, ReferenceHorde};
 
 use crate::common::Lcg;
 
-const SENSORS: usize = 3;
+pub(crate) const SENSORS: usize = 3;
 
-fn coder() -> TileCoder {
+pub(crate) fn coder() -> TileCoder {
     TileCoderBuilder::new(SENSORS, 4)
         .group(TileGroup::single(0, 0.0, 1.0, 6))
         .group(TileGroup::single(1, 0.0, 1.0, 5))
@@ -39,7 +39,7 @@ fn random_cumulant(rng: &mut Lcg, custom: &Cumulant, kinds: usize) -> Cumulant {
     }
 }
 
-fn random_demons(rng: &mut Lcg, count: usize, off_policy: bool) -> Vec<DemonSpec> {
+pub(crate) fn random_demons(rng: &mut Lcg, count: usize, off_policy: bool) -> Vec<DemonSpec> {
     let soft = TargetPolicy::custom(|o, a| if (a == 0) == (o[2] > 0.5) { 0.7 } else { 0.3 });
     let policies = [
         TargetPolicy::OnPolicy,

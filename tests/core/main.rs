@@ -22,6 +22,7 @@ mod off_policy_horde;
 mod off_policy_reference;
 mod presets;
 mod random_walk;
+mod recorded;
 mod sensor_policy;
 mod td_fixed_point;
 mod thread_independence;

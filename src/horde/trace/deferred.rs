@@ -156,6 +156,14 @@ pub(crate) struct Folds {
 }
 
 impl Folds {
+    /// Makes these folds `other`'s, in the buffers they have.
+    pub fn copy_from(&mut self, other: &Folds) {
+        self.cols.clone_from(&other.cols);
+        self.coef.clone_from(&other.coef);
+        self.slots.clone_from(&other.slots);
+        self.coef_max = other.coef_max;
+    }
+
     pub fn clear(&mut self) {
         self.cols.clear();
         self.coef.clear();

@@ -131,6 +131,43 @@ pub(crate) struct Plan {
 }
 
 impl Plan {
+    /// Makes this plan `other`'s, in the buffers it has.
+    pub fn copy_from(&mut self, other: &Plan) {
+        let Plan {
+            p,
+            x_hat,
+            ex,
+            overlap,
+            alpha_t,
+            fold,
+            evict,
+            cut,
+            lazy,
+            close,
+            cols,
+            a,
+            b,
+            fold_cols,
+            fold_a,
+            scratch: _,
+            a_max,
+            b_max,
+            fold_max,
+        } = other;
+        (self.p, self.x_hat, self.ex, self.overlap) = (*p, *x_hat, *ex, *overlap);
+        (self.alpha_t, self.fold) = (*alpha_t, *fold);
+        (self.a_max, self.b_max, self.fold_max) = (*a_max, *b_max, *fold_max);
+        self.evict.copy_from(evict);
+        self.lazy.copy_from(lazy);
+        self.cut.clone_from(cut);
+        self.close.clone_from(close);
+        self.cols.clone_from(cols);
+        self.a.clone_from(a);
+        self.b.clone_from(b);
+        self.fold_cols.clone_from(fold_cols);
+        self.fold_a.clone_from(fold_a);
+    }
+
     /// Empties the plan for a step from x_t to x_{t+1} at alpha_t; `overlap`
     /// gives the two feature vectors where |x_t ∩ x_{t+1}| is needed (true
     /// online and GTD(lambda)).

@@ -16,7 +16,9 @@ use rayon::prelude::*;
 use serde::Serialize;
 
 use crate::error::{Error, Result};
-use crate::horde::{Horde, PhaseMeans, ReferenceHorde, StepPhases, TraceMethod, WeightStore};
+use crate::horde::{
+    CHUNK_STEPS, Horde, PhaseMeans, ReferenceHorde, StepPhases, TraceMethod, WeightStore,
+};
 
 /// Steps of the pass timed part by part.
 const PHASE_STEPS: usize = 500;
@@ -45,6 +47,9 @@ pub struct BenchOptions {
     /// Also times the same horde's step kept on one thread, interleaved with
     /// the others block by block (the sweep's speedup and one-thread bound).
     pub one_thread_too: bool,
+    /// Also times the same stream learned as a recording
+    /// ([`Horde::step_recorded`]), in blocks between the others.
+    pub recorded: bool,
 }
 
 impl Default for BenchOptions {
@@ -59,6 +64,7 @@ impl Default for BenchOptions {
             method: TraceMethod::default(),
             store: WeightStore::F32,
             one_thread_too: false,
+            recorded: false,
         }
     }
 }
@@ -135,6 +141,26 @@ pub struct BenchReport {
     /// The same horde's step kept on one thread, timed in blocks between the
     /// others (with `one_thread_too`).
     pub one_thread: Option<OneThread>,
+    /// The same stream learned as a recording, in chunks of
+    /// [`CHUNK_STEPS`](crate::horde::CHUNK_STEPS), timed in blocks between the
+    /// others (with `recorded`).
+    pub recorded: Option<RecordedSteps>,
+}
+
+/// Steps learned as a recording ([`Horde::step_recorded`]), from the same run:
+/// each figure is a chunk's time divided by its steps.
+#[derive(Clone, Debug, Serialize)]
+pub struct RecordedSteps {
+    /// Steps per second on all threads.
+    pub steps_per_s: f64,
+    /// Median step time on all threads.
+    pub median_step_us: f64,
+    /// Median step / median floor pass, on all threads.
+    pub bound_ratio: f64,
+    /// The same on one thread (with `one_thread_too`; else NaN).
+    pub steps_per_s_one_thread: f64,
+    /// Median step / median floor pass, on one thread (NaN without `one_thread_too`).
+    pub bound_ratio_one_thread: f64,
 }
 
 /// The step on one thread, and its floor on one thread, from the same run.
@@ -269,13 +295,12 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         8
     };
     let mut step = 0;
-    let mut timed = |horde: &mut Horde, times: &mut Vec<f64>| -> Result<()> {
-        let o = sensors.step().to_vec();
+    let mut timed = |horde: &mut Horde, times: &mut Vec<f64>, o: &[f64]| -> Result<()> {
         let t = Instant::now();
-        horde.step(&o, false)?;
+        horde.step(o, false)?;
         times.push(t.elapsed().as_secs_f64());
         if let Some(e) = &mut exact {
-            e.step(&o, false)?;
+            e.step(o, false)?;
             for (&v, &x) in horde.predictions().iter().zip(e.predictions()) {
                 max_abs = max_abs.max((v - x).abs());
                 sq += (v - x) * (v - x);
@@ -290,18 +315,39 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         step += 1;
         Ok(())
     };
+    // A recording's chunks: each timed whole, its time shared by its steps.
+    let chunk = |horde: &mut Horde, times: &mut Vec<f64>, s: &mut workload::Sensors| {
+        let o: Vec<Vec<f64>> = (0..CHUNK_STEPS).map(|_| s.step().to_vec()).collect();
+        let t = Instant::now();
+        horde.step_recorded(&o, |_, _| {})?;
+        times.push(t.elapsed().as_secs_f64() / CHUNK_STEPS as f64);
+        Result::Ok(())
+    };
     let (mut times, mut times_one) = (Vec::new(), Vec::new());
     let (mut floors, mut floors_one) = (Vec::new(), Vec::new());
+    let (mut chunks, mut chunks_one) = (Vec::new(), Vec::new());
+    let recorded = opts.recorded && !approximate;
     while times.len() < opts.steps {
         let b = block.min(opts.steps - times.len());
         for _ in 0..b {
-            timed(&mut horde, &mut times)?;
+            timed(&mut horde, &mut times, &sensors.step().to_vec())?;
         }
         floors.extend((0..b).map(|_| floor.pass(true)));
+        let c = b.div_ceil(CHUNK_STEPS);
+        if recorded {
+            for _ in 0..c {
+                chunk(&mut horde, &mut chunks, &mut sensors)?;
+            }
+        }
         if opts.one_thread_too {
             horde.set_single_threaded(true);
             for _ in 0..b {
-                timed(&mut horde, &mut times_one)?;
+                timed(&mut horde, &mut times_one, &sensors.step().to_vec())?;
+            }
+            if recorded {
+                for _ in 0..c {
+                    chunk(&mut horde, &mut chunks_one, &mut sensors)?;
+                }
             }
             horde.set_single_threaded(false);
             floors_one.extend((0..b).map(|_| floor.pass(false)));
@@ -369,6 +415,23 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
 
     let bandwidth = min_bytes / floor_median / 1e9;
     let bound_ratio = median / floor_median;
+    let recorded = recorded.then(|| {
+        let one = if opts.one_thread_too {
+            let floor = crate::stats::median(floors_one.iter().copied());
+            let step = crate::stats::median(chunks_one.iter().copied());
+            (rate(&chunks_one), step / floor)
+        } else {
+            (f64::NAN, f64::NAN)
+        };
+        let step = crate::stats::median(chunks.iter().copied());
+        RecordedSteps {
+            steps_per_s: rate(&chunks),
+            median_step_us: step * 1e6,
+            bound_ratio: step / floor_median,
+            steps_per_s_one_thread: one.0,
+            bound_ratio_one_thread: one.1,
+        }
+    });
 
     let baseline_steps_per_s = if opts.baseline_steps > 0 {
         baseline(opts)?
@@ -404,6 +467,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         phases,
         dispatch_us,
         one_thread,
+        recorded,
     })
 }
 
@@ -566,6 +630,24 @@ impl BenchReport {
                 ),
             );
         }
+        if let Some(r) = &self.recorded {
+            let one = if r.steps_per_s_one_thread.is_nan() {
+                String::new()
+            } else {
+                format!(
+                    "; one thread {:.1} steps/s, bound ratio {:.2}",
+                    r.steps_per_s_one_thread, r.bound_ratio_one_thread
+                )
+            };
+            row(
+                &mut s,
+                "as a recording",
+                format!(
+                    "{:.1} steps/s, median {:.1} us, bound ratio {:.2}{one} (chunks of {CHUNK_STEPS})",
+                    r.steps_per_s, r.median_step_us, r.bound_ratio
+                ),
+            );
+        }
         let p = &self.phases;
         row(
             &mut s,
@@ -641,6 +723,8 @@ pub struct SweepRow {
     pub floor_speedup_over_one_thread: f64,
     /// Where a step goes on one thread, mean microseconds.
     pub phases: crate::horde::PhaseMeans,
+    /// The same stream learned as a recording ([`Horde::step_recorded`]).
+    pub recorded: RecordedSteps,
 }
 
 /// A sweep point left out because its weights do not fit in memory.
@@ -668,6 +752,23 @@ pub struct SweepGoals {
     /// The smallest speedup of the floor itself from 10,000 demons up: what
     /// the step's speedup would be at the floor on both thread counts.
     pub floor_speedup_min: f64,
+    /// Steps per second at 1,000 demons, all threads.
+    pub steps_per_s_1000: f64,
+    /// The same five for the stream learned as a recording.
+    pub recorded: RecordedGoals,
+}
+
+/// [`SweepGoals`] of the stream learned as a recording.
+#[derive(Clone, Debug, Serialize)]
+pub struct RecordedGoals {
+    /// The largest bound ratio from 10,000 to 400,000 demons on all threads.
+    pub bound_ratio_max: f64,
+    /// The same on one thread.
+    pub bound_ratio_max_one_thread: f64,
+    /// The largest over the smallest updates per second from 10,000 to 400,000 demons.
+    pub updates_spread: f64,
+    /// The smallest all-threads over one-thread speedup from 10,000 demons up.
+    pub speedup_min: f64,
     /// Steps per second at 1,000 demons, all threads.
     pub steps_per_s_1000: f64,
 }
@@ -716,9 +817,11 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             warmup: steps.min(opts.warmup),
             baseline_steps: 0,
             one_thread_too: true,
+            recorded: true,
             ..opts.clone()
         })?;
         let one = all.one_thread.clone().expect("timed on one thread too");
+        let recorded = all.recorded.clone().expect("timed as a recording too");
         rows.push(SweepRow {
             demons,
             steps_per_s: all.steps_per_s,
@@ -730,6 +833,7 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             speedup_over_one_thread: all.steps_per_s / one.steps_per_s,
             floor_speedup_over_one_thread: all.bandwidth_gbps / one.bandwidth_gbps,
             phases: all.phases,
+            recorded,
         });
     }
     let fixed = run(&BenchOptions {
@@ -749,6 +853,22 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
     };
     let updates_hi = fold(|r| r.demon_updates_per_s, 0.0, f64::max);
     let updates_lo = fold(|r| r.demon_updates_per_s, f64::INFINITY, f64::min);
+    let rec_updates = |r: &SweepRow| r.recorded.steps_per_s * r.demons as f64;
+    let recorded = RecordedGoals {
+        bound_ratio_max: fold(|r| r.recorded.bound_ratio, 0.0, f64::max),
+        bound_ratio_max_one_thread: fold(|r| r.recorded.bound_ratio_one_thread, 0.0, f64::max),
+        updates_spread: mid().map(rec_updates).fold(0.0, f64::max)
+            / mid().map(rec_updates).fold(f64::INFINITY, f64::min),
+        speedup_min: rows
+            .iter()
+            .filter(|r| r.demons >= 10_000)
+            .map(|r| r.recorded.steps_per_s / r.recorded.steps_per_s_one_thread)
+            .fold(f64::INFINITY, f64::min),
+        steps_per_s_1000: rows
+            .iter()
+            .find(|r| r.demons == 1_000)
+            .map_or(f64::NAN, |r| r.recorded.steps_per_s),
+    };
     let goals = SweepGoals {
         bound_ratio_max: fold(|r| r.bound_ratio, 0.0, f64::max),
         bound_ratio_max_one_thread: fold(|r| r.bound_ratio_one_thread, 0.0, f64::max),
@@ -767,6 +887,7 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             .iter()
             .find(|r| r.demons == 1_000)
             .map_or(f64::NAN, |r| r.steps_per_s),
+        recorded,
     };
     Ok(Sweep {
         rows,
@@ -812,6 +933,23 @@ pub fn sweep_table(sweep: &Sweep) -> String {
             k.available_bytes as f64 / 1e9
         ));
     }
+    s.push_str(&format!(
+        "as a recording (chunks of {CHUNK_STEPS}):\n{:>9} {:>11} {:>11} {:>12} {:>8} {:>8} {:>9}\n",
+        "demons", "steps/s", "1 thread", "updates/s", "bound", "bound 1", "speedup"
+    ));
+    for r in &sweep.rows {
+        let t = &r.recorded;
+        s.push_str(&format!(
+            "{:>9} {:>11.1} {:>11.1} {:>12.3e} {:>8.2} {:>8.2} {:>9.2}\n",
+            r.demons,
+            t.steps_per_s,
+            t.steps_per_s_one_thread,
+            t.steps_per_s * r.demons as f64,
+            t.bound_ratio,
+            t.bound_ratio_one_thread,
+            t.steps_per_s / t.steps_per_s_one_thread
+        ));
+    }
     let g = &sweep.goals;
     s.push_str(&format!(
         "fixed step cost {:.1} us; 10k-400k: bound ratio at most {:.2} (1 thread {:.2}), updates/s within {:.2}x, speedup at least {:.2} (the floor's {:.2})\n",
@@ -821,6 +959,11 @@ pub fn sweep_table(sweep: &Sweep) -> String {
         g.updates_spread,
         g.speedup_min,
         g.floor_speedup_min
+    ));
+    let r = &g.recorded;
+    s.push_str(&format!(
+        "as a recording, 10k-400k: bound ratio at most {:.2} (1 thread {:.2}), updates/s within {:.2}x, speedup at least {:.2}\n",
+        r.bound_ratio_max, r.bound_ratio_max_one_thread, r.updates_spread, r.speedup_min
     ));
     s
 }

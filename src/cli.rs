@@ -401,6 +401,11 @@ pub struct BenchArgs {
     /// the others' (the speedup and one thread's bound ratio from one run).
     #[arg(long)]
     pub one_thread_too: bool,
+    /// Also time the same stream learned as a recording (`Horde::step_recorded`:
+    /// chunks of steps, each block taking a chunk's steps in a row), in blocks
+    /// between the others'.
+    #[arg(long)]
+    pub recorded: bool,
 }
 
 /// What an argument vector asks for.

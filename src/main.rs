@@ -153,6 +153,7 @@ fn run(command: Command) -> horde::Result<()> {
                 method,
                 store: horde::horde::WeightStore::parse(&a.store)?,
                 one_thread_too: a.one_thread_too,
+                recorded: a.recorded,
             };
             if a.sweep {
                 let sweep = bench::sweep(&opts)?;

@@ -330,7 +330,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     while times.len() < opts.steps {
         let b = block.min(opts.steps - times.len());
         for _ in 0..b {
-            timed(&mut horde, &mut times, &sensors.step().to_vec())?;
+            timed(&mut horde, &mut times, sensors.step())?;
         }
         floors.extend((0..b).map(|_| floor.pass(true)));
         let c = b.div_ceil(CHUNK_STEPS);
@@ -342,7 +342,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         if opts.one_thread_too {
             horde.set_single_threaded(true);
             for _ in 0..b {
-                timed(&mut horde, &mut times_one, &sensors.step().to_vec())?;
+                timed(&mut horde, &mut times_one, sensors.step())?;
             }
             if recorded {
                 for _ in 0..c {

@@ -1,14 +1,14 @@
 //! Criterion benchmarks of the `nexting` workload: tile coding one observation,
 //! one horde step per trace method and with the f16 store, and one step at
-//! the sweep's sizes on one thread and on all; and one step of the
-//! experiments' arm load.
+//! the sweep's sizes on one thread and on all, and a chunk of a recording
+//! there (`Horde::step_recorded`); and one step of the experiments' arm load.
 
 use std::hint::black_box;
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use horde::bench::{nexting_horde, nexting_horde_stored};
 use horde::features::FeatureMap;
-use horde::horde::{TraceMethod, WeightStore};
+use horde::horde::{CHUNK_STEPS, TraceMethod, WeightStore};
 use horde::workload::{self, Sensors};
 
 fn observations(count: usize) -> Vec<Vec<f64>> {
@@ -79,6 +79,18 @@ fn horde_step_sizes(c: &mut Criterion) {
                 b.iter(|| {
                     k = (k + 1) % obs.len();
                     horde.step(black_box(&obs[k]), false).unwrap();
+                })
+            });
+            // A chunk of a recording, its steps taken block by block.
+            let chunks: Vec<&[Vec<f64>]> = obs.chunks(CHUNK_STEPS).collect();
+            let mut k = 0;
+            let name = format!("{demons}_demons_{threads}_threads_recorded_chunk_of_{CHUNK_STEPS}");
+            group.bench_function(name, |b| {
+                b.iter(|| {
+                    k = (k + 1) % chunks.len();
+                    horde
+                        .step_recorded(black_box(chunks[k]), |_, _| {})
+                        .unwrap();
                 })
             });
         }

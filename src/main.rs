@@ -387,9 +387,9 @@ fn learn_log(
         bar.set_message(path.display().to_string());
         bar
     });
-    let taken = horde::data::learn_from_log(h, &mut log, a.steps, |h, row| {
+    let taken = horde::data::learn_from_log(h, &mut log, a.steps, |v, row| {
         if let Some((_, w, _)) = &mut writer {
-            w.record(row, h)?;
+            w.record(row, v)?;
         }
         if let Some(bar) = &bar {
             bar.set_position(row.bytes_read);

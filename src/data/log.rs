@@ -151,6 +151,16 @@ impl SensorLog {
     pub fn error(&self, why: impl Into<String>) -> Error {
         data_error(&self.path, self.line, why)
     }
+
+    /// [`error`](Self::error) at `line` of the file.
+    pub fn error_at(&self, line: u64, why: impl Into<String>) -> Error {
+        data_error(&self.path, line, why)
+    }
+
+    /// The line of the file the last row read was on.
+    pub fn line(&self) -> u64 {
+        self.line
+    }
 }
 
 /// Each sensor's column and name in `header`.

@@ -26,7 +26,7 @@ pub use predictions::{DemonSelection, PredictionReader, PredictionWriter};
 use std::path::Path;
 
 use crate::error::{Error, Result};
-use crate::horde::Horde;
+use crate::horde::{CHUNK_STEPS, Horde};
 
 /// One log row a horde took in.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -41,19 +41,23 @@ pub struct RowTaken {
 }
 
 /// Feeds the rows of `log` to `horde`, at most `limit` of them (all that are
-/// left when `None`), calling `after_row` after each.
+/// left when `None`), calling `after_row` with the predictions (by demon
+/// index) after each.
 ///
 /// The first [`Horde::observations`] rows are passed over, so a fresh horde
 /// starts on row 0 and one loaded from a checkpoint of an earlier pass
 /// resumes on the row after the last it took in; a log with fewer rows is an
 /// error. A row with a NaN or infinite reading under the default
 /// [`SensorPolicy::Reject`](crate::horde::SensorPolicy::Reject) is an error
-/// naming the line and the sensor. Returns the rows taken in.
+/// naming the line and the sensor. Where the horde learns recordings in
+/// chunks ([`Horde::step_recorded`]) the rows go to it that way, with the
+/// same numbers; an error of `after_row` then ends the run after the rest
+/// of its chunk. Returns the rows taken in.
 pub fn learn_from_log(
     horde: &mut Horde,
     log: &mut SensorLog,
     limit: Option<u64>,
-    mut after_row: impl FnMut(&Horde, RowTaken) -> Result<()>,
+    mut after_row: impl FnMut(&[f64], RowTaken) -> Result<()>,
 ) -> Result<u64> {
     let mut observation = Vec::with_capacity(log.sensors().len());
     let resume = horde.observations();
@@ -66,31 +70,85 @@ pub fn learn_from_log(
             )));
         }
     }
+    let refused = |log: &SensorLog, line: u64, e: Error| match e {
+        Error::NonFiniteSensor { sensor, value } => log.error_at(
+            line,
+            format!(
+                "sensor '{}' reads {value}; under sensor_policy \"reject\" (the default) such a \
+                 row is refused: set sensor_policy = \"skip\" in the preset to skip it",
+                log.sensors()[sensor]
+            ),
+        ),
+        other => other,
+    };
+    let more = |taken: u64| limit.is_none_or(|n| taken < n);
     let mut taken = 0;
-    while limit.is_none_or(|n| taken < n) && log.read(&mut observation)? {
+    if horde.learns_in_chunks() {
+        if horde.observations() == 0 && more(taken) && log.read(&mut observation)? {
+            horde
+                .start(&observation)
+                .map_err(|e| refused(log, log.line(), e))?;
+            taken += 1;
+            after_row(horde.predictions(), row_taken(log, true))?;
+        }
+        let mut chunk: Vec<(Vec<f64>, RowTaken, u64)> = Vec::with_capacity(CHUNK_STEPS);
+        loop {
+            let mut n = 0;
+            while n < CHUNK_STEPS && more(taken + n as u64) {
+                if chunk.len() == n {
+                    chunk.push((Vec::new(), row_taken(log, true), 0));
+                }
+                if !log.read(&mut chunk[n].0)? {
+                    break;
+                }
+                (chunk[n].1, chunk[n].2) = (row_taken(log, true), log.line());
+                n += 1;
+            }
+            let mut failed = None;
+            let stepped = horde.step_recorded(chunk[..n].iter().map(|c| &c.0), |k, v| {
+                if failed.is_none() {
+                    failed = after_row(v, chunk[k].1).err();
+                }
+            });
+            if let Err(e) = stepped {
+                let line = chunk[..n]
+                    .iter()
+                    .map(|c| (c.1.row, c.2))
+                    .find(|&(row, _)| row == horde.observations())
+                    .map_or(log.line(), |(_, line)| line);
+                return Err(refused(log, line, e));
+            }
+            taken += n as u64;
+            if let Some(e) = failed {
+                return Err(e);
+            }
+            if n < CHUNK_STEPS {
+                return Ok(taken);
+            }
+        }
+    }
+    while more(taken) && log.read(&mut observation)? {
         let skipped = horde.skipped_observations();
         let stepped = if horde.observations() == 0 {
             horde.start(&observation)
         } else {
             horde.step(&observation, false)
         };
-        stepped.map_err(|e| match e {
-            Error::NonFiniteSensor { sensor, value } => log.error(format!(
-                "sensor '{}' reads {value}; under sensor_policy \"reject\" (the default) such a \
-                 row is refused: set sensor_policy = \"skip\" in the preset to skip it",
-                log.sensors()[sensor]
-            )),
-            other => other,
-        })?;
+        stepped.map_err(|e| refused(log, log.line(), e))?;
         taken += 1;
-        let row = RowTaken {
-            row: log.rows() - 1,
-            predicted: horde.skipped_observations() == skipped,
-            bytes_read: log.bytes_read(),
-        };
-        after_row(horde, row)?;
+        let predicted = horde.skipped_observations() == skipped;
+        after_row(horde.predictions(), row_taken(log, predicted))?;
     }
     Ok(taken)
+}
+
+/// The row `log` read last, as taken in.
+fn row_taken(log: &SensorLog, predicted: bool) -> RowTaken {
+    RowTaken {
+        row: log.rows().saturating_sub(1),
+        predicted,
+        bytes_read: log.bytes_read(),
+    }
 }
 
 /// A `csv` failure as the crate's error, naming the file and the line.

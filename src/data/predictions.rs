@@ -162,9 +162,10 @@ impl PredictionWriter {
         })
     }
 
-    /// Writes the horde's predictions on `taken` if the horde predicted on it
-    /// and its row is a multiple of `every`.
-    pub fn record(&mut self, taken: RowTaken, horde: &Horde) -> Result<()> {
+    /// Writes the chosen demons' predictions on `taken` (`predictions` by
+    /// demon index, as [`Horde::predictions`] holds them) if the horde
+    /// predicted on it and its row is a multiple of `every`.
+    pub fn record(&mut self, taken: RowTaken, predictions: &[f64]) -> Result<()> {
         if !taken.predicted || !taken.row.is_multiple_of(self.every) {
             return Ok(());
         }
@@ -173,7 +174,8 @@ impl PredictionWriter {
         for &id in &self.ids {
             use std::fmt::Write;
             self.cell.clear();
-            let _ = write!(self.cell, "{}", horde.prediction(id).unwrap_or(f64::NAN));
+            let v = predictions.get(id.index()).copied().unwrap_or(f64::NAN);
+            let _ = write!(self.cell, "{v}");
             self.writer
                 .write_field(&self.cell)
                 .map_err(|e| csv_error(&self.path, e))?;

@@ -88,6 +88,17 @@ struct GroupChunk {
 }
 
 impl Horde {
+    /// Whether [`step_recorded`](Self::step_recorded) takes its steps in
+    /// chunks: not with user-written or control demons, RUPEE monitors, or
+    /// [`SensorPolicy::Skip`] (or while awaiting a finite observation).
+    pub fn learns_in_chunks(&self) -> bool {
+        self.custom.is_empty()
+            && self.rupee.is_empty()
+            && self.actions == 0
+            && self.sensor_policy != SensorPolicy::Skip
+            && !self.awaiting
+    }
+
     /// Learns from `transitions` in order (observations, or [`Recorded`]
     /// transitions), with the numbers of as many calls of
     /// [`step_after`](Self::step_after) (the same bits), calling
@@ -107,11 +118,7 @@ impl Horde {
         transitions: impl IntoIterator<Item = T>,
         mut each: impl FnMut(usize, &[f64]),
     ) -> Result<()> {
-        let one_at_a_time = !self.custom.is_empty()
-            || !self.rupee.is_empty()
-            || self.actions > 0
-            || self.sensor_policy == SensorPolicy::Skip
-            || self.awaiting;
+        let one_at_a_time = !self.learns_in_chunks();
         let mut transitions = transitions.into_iter().map(Into::into);
         if one_at_a_time {
             for (k, r) in transitions.enumerate() {

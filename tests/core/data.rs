@@ -143,11 +143,11 @@ fn a_demon_on_a_constant_cumulant_converges_to_c_over_one_minus_gamma() {
     let mut log = log_from(&spread_log(rows), &LogColumns::of(&preset)).unwrap();
     // The largest relative error over each tenth of the log, per demon.
     let mut worst = vec![[0.0f64; 10]; 3];
-    let taken = learn_from_log(&mut h, &mut log, None, |h, row| {
+    let taken = learn_from_log(&mut h, &mut log, None, |v, row| {
         for (k, gamma) in [0.0, 0.5, 0.9].into_iter().enumerate() {
             let want = 2.0 / (1.0 - gamma);
             let e = &mut worst[k][row.row as usize * 10 / rows];
-            *e = e.max((h.prediction(h.id(k).unwrap()).unwrap() - want).abs() / want);
+            *e = e.max((v[k] - want).abs() / want);
         }
         Ok(())
     })
@@ -222,7 +222,7 @@ fn the_evaluation_matches_a_brute_force_sum_over_the_log() {
     let ids: Vec<DemonId> = h.ids().collect();
     let mut w = PredictionWriter::create(&pred_path, &h, &ids, 3).unwrap();
     let mut log = SensorLog::open(&log_path, &columns).unwrap();
-    learn_from_log(&mut h, &mut log, None, |h, row| w.record(row, h)).unwrap();
+    learn_from_log(&mut h, &mut log, None, |v, row| w.record(row, v)).unwrap();
     w.finish().unwrap();
     assert_eq!(h.skipped_observations(), 4);
 

@@ -542,11 +542,21 @@ impl Horde {
         self.learn(py, Some(taken), observation, terminal)
     }
 
-    /// Steps once per row of the 2-D array `observations`, in one Rust loop
-    /// with the GIL released: a recorded stream learned without a Python call
-    /// per step. Stops at the first row refused (raising), having learned the
-    /// rows before it. Not for hordes with custom cumulants.
-    fn step_rows(&self, py: Python<'_>, observations: &Bound<'_, PyAny>) -> PyResult<()> {
+    /// Steps once per row of the 2-D array `observations`, with the GIL
+    /// released: a recorded stream learned without a Python call per step,
+    /// in chunks whose steps each block of demons takes in a row (the
+    /// numbers of stepping row by row, fewer trips to memory). With
+    /// `predictions=True`, returns every demon's prediction after each row
+    /// (rows x demons, float64); else None. Stops at the first row refused
+    /// (raising), having learned the rows before it. Not for hordes with
+    /// custom cumulants.
+    #[pyo3(signature = (observations, *, predictions = false))]
+    fn step_rows<'py>(
+        &self,
+        py: Python<'py>,
+        observations: &Bound<'py, PyAny>,
+        predictions: bool,
+    ) -> PyResult<Option<Bound<'py, numpy::PyArray2<f64>>>> {
         if self.custom.is_some() {
             return Err(PyValueError::new_err(
                 "step_rows cannot compute custom cumulants; step a horde with custom cumulants with step",
@@ -572,12 +582,23 @@ impl Horde {
             }));
         }
         let readings = rows.to_vec()?;
-        self.detached(py, |core| {
-            readings
-                .chunks_exact(width.max(1))
-                .try_for_each(|row| core.step(row, false))
-        })?
-        .map_err(raise)
+        let count = rows.shape()[0];
+        let (result, seen, demons) = self.detached(py, |core| {
+            let demons = core.len();
+            let mut seen = Vec::with_capacity(if predictions { count * demons } else { 0 });
+            let result = core.step_recorded(readings.chunks_exact(width.max(1)), |_, v| {
+                if predictions {
+                    seen.extend_from_slice(v);
+                }
+            });
+            (result, seen, demons)
+        })?;
+        result.map_err(raise)?;
+        if !predictions {
+            return Ok(None);
+        }
+        let flat = numpy::PyArray1::from_vec(py, seen);
+        Ok(Some(flat.reshape([count, demons])?))
     }
 
     /// Every demon's prediction for the latest observation, indexed by demon

@@ -147,6 +147,30 @@ def test_step_rows_learns_as_steps_one_by_one(observations: np.ndarray) -> None:
     assert np.array_equal(in_rust.predictions(), one_by_one.predictions())
 
 
+def test_step_rows_returns_the_predictions_after_every_row(observations: np.ndarray) -> None:
+    # 300 nexting demons in several blocks, more rows than a chunk holds.
+    one_by_one = horde.Horde.from_toml(horde.NEXTING_PRESET, demons=300)
+    in_rust = horde.Horde.from_toml(horde.NEXTING_PRESET, demons=300)
+    rng = np.random.default_rng(3)
+    rows = np.clip(0.5 + np.cumsum(rng.normal(0.0, 0.05, (100, 57)), axis=0), 0.0, 1.0)
+    for h in (one_by_one, in_rust):
+        h.start(rows[0])
+    expected = []
+    for row in rows[1:]:
+        one_by_one.step(row)
+        expected.append(one_by_one.predictions())
+    got = in_rust.step_rows(rows[1:], predictions=True)
+    assert got is not None and got.shape == (99, 300) and got.dtype == np.float64
+    assert np.array_equal(got, np.array(expected))
+    assert np.any(got != 0.0)
+    assert in_rust.step_rows(rows[:0], predictions=True).shape == (0, 300)
+    bad = rows[1:4].copy()
+    bad[2, 5] = np.nan
+    with pytest.raises(ValueError, match="sensor 5"):
+        in_rust.step_rows(bad, predictions=True)
+    assert in_rust.steps == one_by_one.steps + 2
+
+
 def test_observations_convert_from_lists_and_other_real_dtypes(observations: np.ndarray) -> None:
     as_float = horde.Horde.from_toml(PRESET)
     as_other = horde.Horde.from_toml(PRESET)

@@ -108,11 +108,44 @@ impl Horde {
     /// beyond the caches, fewer trips to memory than stepping one
     /// observation at a time (`horde bench --recorded`).
     ///
-    /// A transition [`step_after`](Self::step_after) would refuse stops the run there
-    /// with its error: the steps before it are learned (and reported), it
-    /// and the rest are not. A horde with user-written demons, control
-    /// demons, RUPEE monitors or [`SensorPolicy::Skip`] takes its steps one
-    /// at a time here, with the same results.
+    /// `each` hears of a chunk's steps once the whole chunk is learned. A
+    /// transition [`step_after`](Self::step_after) would refuse stops the
+    /// run there with its error: the steps before it are learned (and
+    /// reported), it and the rest are not. A horde with user-written demons,
+    /// control demons, RUPEE monitors or [`SensorPolicy::Skip`] takes its
+    /// steps one at a time here, with the same results.
+    ///
+    /// ```
+    /// use horde::features::{TileCoderBuilder, TileGroup};
+    /// use horde::horde::{DemonSpec, Horde};
+    /// use horde::learn::{Answer, StepSize};
+    /// use horde::question::{Cumulant, Question};
+    ///
+    /// let coder = TileCoderBuilder::new(1, 8)
+    ///     .group(TileGroup::single(0, 0.0, 1.0, 10))
+    ///     .build()
+    ///     .unwrap();
+    /// let spec = DemonSpec::new(
+    ///     "sensor 0, 10 steps ahead",
+    ///     Question::new(Cumulant::Sensor(0), 0.9),
+    ///     Answer::td(0.9, StepSize::PerActive(0.1)),
+    /// );
+    /// let (mut online, mut recorded) = (Horde::builder(coder.clone()), Horde::builder(coder));
+    /// online.add(spec.clone()).unwrap();
+    /// recorded.add(spec).unwrap();
+    /// let (mut online, mut recorded) = (online.build().unwrap(), recorded.build().unwrap());
+    /// let log: Vec<Vec<f64>> = (0..100).map(|t| vec![(t as f64 * 0.1).sin() * 0.5 + 0.5]).collect();
+    /// online.start(&log[0]).unwrap();
+    /// recorded.start(&log[0]).unwrap();
+    /// let mut predictions = Vec::new();
+    /// recorded
+    ///     .step_recorded(&log[1..], |_, v| predictions.push(v[0]))
+    ///     .unwrap();
+    /// for (o, &v) in log[1..].iter().zip(&predictions) {
+    ///     online.step(o, false).unwrap();
+    ///     assert_eq!(online.predictions()[0].to_bits(), v.to_bits());
+    /// }
+    /// ```
     pub fn step_recorded<'a, T: Into<Recorded<'a>>>(
         &mut self,
         transitions: impl IntoIterator<Item = T>,

@@ -7,9 +7,10 @@
 
 use horde::features::FeatureMap;
 use horde::horde::PlainDemon;
-use horde::horde::{CHUNK_STEPS, Recorded, TraceMethod};
+use horde::horde::{CHUNK_STEPS, Recorded, TraceMethod, WeightStore};
 use horde::learn::{Answer, Learner, StepSize, Trace};
 use horde::question::{ActionTaken, Cumulant, Question};
+use horde::workload;
 use horde::{DemonSpec, Error, Horde, ReferenceHorde};
 
 use crate::common::Lcg;
@@ -138,6 +139,60 @@ fn recorded_steps_match_the_reference_and_stepping_one_at_a_time() {
             }
         }
     }
+}
+
+/// The checkpoint a horde writes after learning a recording is the one it
+/// writes after stepping the same transitions one at a time, byte for byte
+/// (weights, traces, epochs, step sizes, UDE averages, counters), for the
+/// f32 store, the f16 store (its stochastic rounding keyed by block, step,
+/// pass, column and lane) and the emulated bf16 store; blocks of 150 demons
+/// padded to 160 lanes.
+#[test]
+fn a_recorded_horde_saves_the_checkpoint_of_a_stepped_one() {
+    let d = std::env::temp_dir().join(format!("horde-recorded-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    let mut rng = Lcg(21);
+    let observations: Vec<Vec<f64>> = (0..3 * CHUNK_STEPS + 7)
+        .map(|_| (0..workload::SENSORS).map(|_| rng.next()).collect())
+        .collect();
+    for (store, emulated) in [
+        (WeightStore::F32, false),
+        (WeightStore::F16, false),
+        (WeightStore::F32, true),
+    ] {
+        let nexting = || {
+            let mut b = Horde::builder(workload::tile_coder())
+                .threads(2)
+                .weight_store(store);
+            for s in workload::demons(900, 4) {
+                b.add(s).unwrap();
+            }
+            let mut h = b.build().unwrap();
+            if emulated {
+                h.emulate_store(WeightStore::Bf16);
+            }
+            h.start(&observations[0]).unwrap();
+            h
+        };
+        let (mut one, mut fast) = (nexting(), nexting());
+        for o in &observations[1..] {
+            one.step(o, false).unwrap();
+        }
+        fast.step_recorded(&observations[1..], |_, _| {}).unwrap();
+        assert_eq!(
+            (fast.steps(), fast.observations()),
+            (one.steps(), one.observations())
+        );
+        let (a, b) = (d.join("one.ckpt"), d.join("fast.ckpt"));
+        one.save_checkpoint(&a).unwrap();
+        fast.save_checkpoint(&b).unwrap();
+        let what = format!("{store:?}, emulated bf16: {emulated}");
+        assert!(
+            std::fs::read(&a).unwrap() == std::fs::read(&b).unwrap(),
+            "{what}"
+        );
+    }
+    std::fs::remove_dir_all(&d).unwrap();
 }
 
 /// Two deferred groups (TD accumulating, true online) and a direct one,

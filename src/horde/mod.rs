@@ -5,7 +5,8 @@
 //! group's weights feature-major in blocks of demons; [`Horde::step`] then
 //! updates every block in parallel, with user-written [`Demon`]s running in the
 //! same step. Each block's arithmetic is fixed, so results do not depend on the
-//! number of threads. [`ReferenceHorde`] is the plain per-demon implementation
+//! number of threads. [`Horde::step_recorded`] learns a recording with the
+//! same numbers, each block taking a chunk of steps in a row. [`ReferenceHorde`] is the plain per-demon implementation
 //! the fast path is tested against. This module does not act: control reads
 //! predictions from here, never the other way round.
 

@@ -73,6 +73,9 @@ pub(crate) struct Block {
     pub r_max: f64,
     /// A demon froze since the block last looked.
     pub froze: bool,
+    /// `pending[j] = k + 1` while column j waits for entry k of a deferred
+    /// pass 2 ([`Block::step_with`]); sized to the features when first used.
+    pending: Vec<u32>,
     /// The emulated 16-bit store's rounding, if the weights are held so.
     pub rounder: Option<Rounder>,
     /// Demons frozen (those with `nonfinite` set).
@@ -207,6 +210,7 @@ impl Block {
             w_max: 0.0,
             r_max: 0.0,
             froze: false,
+            pending: Vec::new(),
             rounder: None,
             frozen: 0,
             alpha_now: vec![0.0; len],
@@ -538,19 +542,67 @@ impl Block {
 
     /// One step of this block's demons with the group's plan.
     pub fn step(&mut self, view: &GroupView<'_>, input: &StepInput<'_>) {
+        self.step_with(view, input, None, false);
+    }
+
+    /// [`step`](Self::step) within a chunk of planned steps: `before`, the
+    /// previous step's plan if that step left its pass 2 to this one, is
+    /// applied to each of its columns just before anything reads the column
+    /// (pass 1 reaches most of them anyway: one trip through the caches
+    /// instead of two), the rest after pass 1. With `may_leave`, this step
+    /// leaves its own pass 2 to the next where that keeps the numbers: a
+    /// plain f32 write with no check (see [`checked`]), no fold, no demon
+    /// frozen. Returns whether it did.
+    pub(crate) fn step_with(
+        &mut self,
+        view: &GroupView<'_>,
+        input: &StepInput<'_>,
+        before: Option<&super::trace::Plan>,
+        may_leave: bool,
+    ) -> bool {
         if view.learner == Learner::Gtd {
-            return self.step_gtd(view, input);
+            self.step_gtd(view, input);
+            return false;
         }
         let plan = view.plan;
         let deferred = !matches!(view.epochs, Epochs::Direct);
         self.writes_at(input.step, false);
         let mut clock = input.clock();
+        if let Some(before) = before {
+            if self.pending.len() * self.stride < self.w.len() {
+                self.pending = vec![0; self.w.len() / self.stride.max(1)];
+            }
+            for (k, &j) in before.cols.iter().enumerate() {
+                self.pending[j as usize] = k as u32 + 1;
+            }
+            // The epochs' folds read and write columns too.
+            for &j in plan.evict.cols.iter().chain(&plan.lazy.cols) {
+                self.settle(j, before);
+            }
+        }
         if deferred {
             self.enter_epoch(plan);
             self.freeze_bad(input.step);
             input.lap(&mut clock, |p| &p.epochs);
         }
-        self.sum_columns(input.x_next);
+        match before {
+            Some(before) => {
+                kernels::sum_columns_after(
+                    &mut self.w,
+                    self.stride,
+                    input.x_next,
+                    &mut self.acc,
+                    &mut self.b32,
+                    &mut self.pending,
+                    &before.a,
+                    &self.a32,
+                );
+                for &j in &before.cols {
+                    self.settle(j, before);
+                }
+            }
+            None => self.sum_columns(input.x_next),
+        }
         input.lap(&mut clock, |p| &p.pass1);
         let dutch = view.learner == Learner::TrueOnline;
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, dutch, deferred);
@@ -573,9 +625,15 @@ impl Block {
             if plan.fold {
                 self.close_epoch(&plan.close);
             }
-            return self.after_step(view, input, clock);
+            self.after_step(view, input, clock);
+            return false;
         }
         let bad = checked(&mut self.w_max, &mut self.bad, change);
+        let plain = self.rounder.is_none() && plan.b.is_empty() && !plan.fold;
+        if may_leave && bad.is_none() && plain && !self.froze {
+            self.after_step(view, input, clock);
+            return true;
+        }
         if plan.b.is_empty() {
             kernels::axpy(
                 &mut self.w,
@@ -613,6 +671,17 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.pass2);
         self.after_step(view, input, clock);
+        false
+    }
+
+    /// Writes column j's entry of the pass 2 `before` left to this step, if
+    /// the column still waits for it.
+    fn settle(&mut self, j: u32, before: &super::trace::Plan) {
+        let k = std::mem::take(&mut self.pending[j as usize]) as usize;
+        if k != 0 {
+            let a = &before.a[k - 1..k];
+            kernels::axpy(&mut self.w, self.stride, &[j], a, &self.a32, None);
+        }
     }
 
     /// The per-demon part of a step, demon by demon: delta_i, A_i (and B_i for

@@ -118,29 +118,86 @@ const STREAMS: usize = 8;
 #[inline(always)]
 fn sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32]) {
     acc.iter_mut().for_each(|a| *a = 0.0);
-    let col = |j: u32| &w[j as usize * len..][..len];
     let tmp = &mut tmp[..len];
     for chunk in x.chunks(CHUNK) {
         tmp.iter_mut().for_each(|t| *t = 0.0);
         let mut streams = chunk.chunks_exact(STREAMS);
         for group in streams.by_ref() {
-            let cols: [&[f32]; STREAMS] = std::array::from_fn(|k| col(group[k]));
-            for (i, t) in tmp.iter_mut().enumerate() {
-                let mut sum = *t;
-                for c in &cols {
-                    sum += c[i];
-                }
-                *t = sum;
-            }
+            add_group(w, len, group, tmp);
         }
         for &j in streams.remainder() {
-            for (t, &v) in tmp.iter_mut().zip(col(j)) {
-                *t += v;
-            }
+            add_column(w, len, j, tmp);
         }
-        for (a, &t) in acc.iter_mut().zip(tmp.iter()) {
-            *a += f64::from(t);
+        add_partial(acc, tmp);
+    }
+}
+
+/// [`sum_columns_impl`] after a deferred pass 2: each column j with
+/// `pending[j] = k + 1` first gets w_j += a_k * va (the plain update of
+/// [`axpy_impl`]) and `pending[j] = 0`, just before it is read.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn sum_columns_after_impl(
+    w: &mut [f32],
+    len: usize,
+    x: &[u32],
+    acc: &mut [f64],
+    tmp: &mut [f32],
+    pending: &mut [u32],
+    a: &[f32],
+    va: &[f32],
+) {
+    acc.iter_mut().for_each(|a| *a = 0.0);
+    let tmp = &mut tmp[..len];
+    let mut settle = |w: &mut [f32], j: u32| {
+        let k = std::mem::take(&mut pending[j as usize]);
+        if k != 0 {
+            let aj = a[k as usize - 1];
+            let col = &mut w[j as usize * len..][..len];
+            update_column(col, va.iter(), None, |c, &v| c + aj * v);
         }
+    };
+    for chunk in x.chunks(CHUNK) {
+        tmp.iter_mut().for_each(|t| *t = 0.0);
+        let mut streams = chunk.chunks_exact(STREAMS);
+        for group in streams.by_ref() {
+            group.iter().for_each(|&j| settle(w, j));
+            add_group(w, len, group, tmp);
+        }
+        for &j in streams.remainder() {
+            settle(w, j);
+            add_column(w, len, j, tmp);
+        }
+        add_partial(acc, tmp);
+    }
+}
+
+/// tmp += the STREAMS columns of `group`, each lane adding them in order.
+#[inline(always)]
+fn add_group(w: &[f32], len: usize, group: &[u32], tmp: &mut [f32]) {
+    let cols: [&[f32]; STREAMS] = std::array::from_fn(|k| &w[group[k] as usize * len..][..len]);
+    for (i, t) in tmp.iter_mut().enumerate() {
+        let mut sum = *t;
+        for c in &cols {
+            sum += c[i];
+        }
+        *t = sum;
+    }
+}
+
+/// tmp += column j.
+#[inline(always)]
+fn add_column(w: &[f32], len: usize, j: u32, tmp: &mut [f32]) {
+    for (t, &v) in tmp.iter_mut().zip(&w[j as usize * len..][..len]) {
+        *t += v;
+    }
+}
+
+/// acc += a chunk's f32 partial sums.
+#[inline(always)]
+fn add_partial(acc: &mut [f64], tmp: &[f32]) {
+    for (a, &t) in acc.iter_mut().zip(tmp.iter()) {
+        *a += f64::from(t);
     }
 }
 
@@ -330,6 +387,11 @@ pub(crate) use dispatch;
 dispatch!(
     /// acc = sum over j in x of column j (f32 partial sums of 16 columns, then f64).
     sum_columns => sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32])
+);
+dispatch!(
+    /// [`sum_columns`] with a deferred pass 2 (w_j += a_k va on each column j
+    /// with `pending[j] = k + 1`) applied to each column just before it is read.
+    sum_columns_after => sum_columns_after_impl(w: &mut [f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32], pending: &mut [u32], a: &[f32], va: &[f32])
 );
 dispatch!(
     /// acc = sum over k of coef[k] times column cols[k] (f32 partial sums, then f64).

@@ -457,6 +457,58 @@ mod tests {
         }
     }
 
+    /// A pass 2 left to the next pass 1 (each waiting column written just
+    /// before it is read) against the two passes one after the other: the
+    /// same weights and sums, bit for bit, with columns the sum reads that
+    /// wait and that do not, and waiting columns it never reads.
+    #[test]
+    fn a_pass_two_left_to_pass_one_gives_the_bits_of_both_in_turn() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
+        let (features, len) = (60, 41);
+        let w0: Vec<f32> = (0..features * len)
+            .map(|_| rng.random_range(-1.0f32..1.0))
+            .collect();
+        let va: Vec<f32> = (0..len).map(|_| rng.random_range(-1.0f32..1.0)).collect();
+        let mut order: Vec<u32> = (0..features as u32).collect();
+        for m in [0, 5, 8, 17, 33] {
+            for i in (1..order.len()).rev() {
+                order.swap(i, rng.random_range(0..=i));
+            }
+            let x = &order[..m];
+            // Waiting: half the columns read, and some that are not.
+            let cols: Vec<u32> = order[m / 2..m + 7].to_vec();
+            let a: Vec<f32> = cols
+                .iter()
+                .map(|_| rng.random_range(-1.0f32..1.0))
+                .collect();
+            let mut want_w = w0.clone();
+            axpy(&mut want_w, len, &cols, &a, &va, None);
+            let (mut want, mut tmp) = (vec![0.0f64; len], vec![0.0f32; len]);
+            sum_columns(&want_w, len, x, &mut want, &mut tmp);
+
+            let mut w = w0.clone();
+            let mut pending = vec![0u32; features];
+            for (k, &j) in cols.iter().enumerate() {
+                pending[j as usize] = k as u32 + 1;
+            }
+            let mut acc = vec![0.0f64; len];
+            sum_columns_after(&mut w, len, x, &mut acc, &mut tmp, &mut pending, &a, &va);
+            for (k, &j) in cols.iter().enumerate() {
+                if std::mem::take(&mut pending[j as usize]) != 0 {
+                    axpy(&mut w, len, &[j], &a[k..=k], &va, None);
+                }
+            }
+            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            assert_eq!(bits(&acc), bits(&want), "{m} columns");
+            assert!(
+                w.iter()
+                    .zip(&want_w)
+                    .all(|(a, b)| a.to_bits() == b.to_bits())
+            );
+            assert!(pending.iter().all(|&p| p == 0));
+        }
+    }
+
     /// The dispatched kernels (the widest path this CPU has) against their
     /// bodies called directly (the baseline): the same bits, and the same
     /// lanes marked where a write would leave the range.

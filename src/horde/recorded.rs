@@ -108,7 +108,9 @@ impl Horde {
     /// The steps run in chunks of [`CHUNK_STEPS`], each block taking a
     /// chunk's steps one after another: for a horde whose weights are far
     /// beyond the caches, fewer trips to memory than stepping one
-    /// observation at a time (`horde bench --recorded`).
+    /// observation at a time (`horde bench --recorded`: about twice the
+    /// steps per second at 100,000 nexting demons; at 1,000, whose weights
+    /// live in the last-level cache, about those of `step`).
     ///
     /// `each` hears of a chunk's steps once the whole chunk is learned. A
     /// transition [`step_after`](Self::step_after) would refuse stops the
@@ -196,16 +198,18 @@ impl Horde {
     }
 
     /// Checks and codes the transition's observation and evaluates every
-    /// group's signals for the step to it, into `t`, and moves the stream on; no group has
-    /// planned the step yet. Fails, having changed nothing, where
-    /// [`step`](Self::step) would.
+    /// group's signals for the step to it, into `t`, and moves the stream
+    /// on; no group has planned the step yet. Fails, having changed
+    /// nothing, where [`step`](Self::step) would.
     fn take_in(&mut self, r: Recorded<'_>, t: &mut Transition) -> Result<()> {
         let observation = r.observation;
         if let Some(taken) = r.taken {
             taken.validate()?;
         }
         self.stream.check_started()?;
+        let coding = std::time::Instant::now();
         self.stream.next(observation)?;
+        self.coding_ns = coding.elapsed().as_nanos() as u64;
         self.evaluate_signals(observation, r.terminal, r.taken)?;
         t.x.clone_from(&self.stream.cols);
         t.x_next.clone_from(&self.stream.cols_next);

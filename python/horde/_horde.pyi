@@ -374,16 +374,17 @@ class Horde:
         ``probability`` = mu(action | previous observation), in (0, 1]: what
         off-policy and control demons learn from."""
     def step_rows(
-        self, observations: ArrayLike, *, predictions: bool = False
+        self, observations: ArrayLike, *, predictions: bool = False, chunks: bool = True
     ) -> NDArray[np.float64] | None:
         """Steps once per row of the 2-D array ``observations``, with the GIL
         released: a recorded stream learned without a Python call per step,
         in chunks whose steps each block of demons takes in a row (the
         numbers of stepping row by row, fewer trips to memory). With
         ``predictions=True``, returns every demon's prediction after each row
-        (rows x demons, float64); else None. Stops at the first row refused
-        (raising), having learned the rows before it. Not for hordes with
-        custom cumulants."""
+        (rows x demons, float64); else None. ``chunks=False`` steps row by row
+        instead (the same numbers; for timing the step itself). Stops at the
+        first row refused (raising), having learned the rows before it. Not
+        for hordes with custom cumulants."""
     def predictions(self, out: NDArray[np.float64] | None = None) -> NDArray[np.float64]:
         """Every demon's prediction for the latest observation, indexed by demon
         id, as a new float64 array (or written into ``out``, a float64 array of

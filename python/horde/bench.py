@@ -4,14 +4,17 @@ Two identical hordes of the ``nexting`` workload (the preset
 ``horde.NEXTING_PRESET``: 57 drifting sensors, threshold demons at six
 timescales over 5,929 tile-coded features) learn from one sensor stream. One
 is stepped by a Python loop calling ``Horde.step`` with a NumPy row per
-step; the other by ``Horde.step_rows``, the same step in a Rust loop in this
-process. Both start on the same observation and take the same warm-up
-steps; the timed steps are then run in rounds, the two alternating which
+step; the other by ``Horde.step_rows(rows, chunks=False)``, the same step in
+a Rust loop in this process; a third learns the rows as a recording
+(``step_rows`` in chunks, each block of demons taking a chunk's steps in a
+row). All start on the same observation and take the same warm-up steps;
+the timed steps are then run in rounds, the first two alternating which
 goes first, so that a change in the machine's load falls on both. At the end
-both hordes must predict the same, bit for bit.
+all three hordes must predict the same, bit for bit.
 
 ``--json`` prints one line: ``steps_per_s`` (through Python),
-``rust_steps_per_s`` (from Rust) and their ratio, with the workload's size.
+``rust_steps_per_s`` (from Rust) and their ratio, ``recorded_steps_per_s``
+(the recording), with the workload's size.
 """
 
 from __future__ import annotations
@@ -53,17 +56,18 @@ def run(
             horde.NEXTING_PRESET, demons=demons, threads=threads, name="nexting"
         )
 
-    through_python, from_rust = nexting(), nexting()
+    through_python, from_rust, recorded = nexting(), nexting(), nexting()
     stream = horde.drifting_sensors(through_python.sensors, 1 + warmup + steps, seed)
     warm, timed = stream[1 : 1 + warmup], stream[1 + warmup :]
-    for h in (through_python, from_rust):
+    for h in (through_python, from_rust, recorded):
         h.start(stream[0])
     step = through_python.step
     for row in warm:
         step(row)
-    from_rust.step_rows(warm)
+    from_rust.step_rows(warm, chunks=False)
+    recorded.step_rows(warm)
 
-    python_secs = rust_secs = 0.0
+    python_secs = rust_secs = recorded_secs = 0.0
 
     def python_loop(rows: np.ndarray) -> float:
         began = time.perf_counter()
@@ -73,7 +77,12 @@ def run(
 
     def rust_loop(rows: np.ndarray) -> float:
         began = time.perf_counter()
-        from_rust.step_rows(rows)
+        from_rust.step_rows(rows, chunks=False)
+        return time.perf_counter() - began
+
+    def recorded_loop(rows: np.ndarray) -> float:
+        began = time.perf_counter()
+        recorded.step_rows(rows)
         return time.perf_counter() - began
 
     for k, rows in enumerate(np.array_split(timed, min(rounds, steps))):
@@ -83,8 +92,12 @@ def run(
         else:
             rust_secs += rust_loop(rows)
             python_secs += python_loop(rows)
+        recorded_secs += recorded_loop(rows)
 
-    identical = bool(np.array_equal(through_python.predictions(), from_rust.predictions()))
+    identical = bool(
+        np.array_equal(through_python.predictions(), from_rust.predictions())
+        and np.array_equal(through_python.predictions(), recorded.predictions())
+    )
     python_rate, rust_rate = steps / python_secs, steps / rust_secs
     return {
         "workload": "nexting",
@@ -98,6 +111,7 @@ def run(
         "steps_per_s": python_rate,
         "rust_steps_per_s": rust_rate,
         "python_over_rust": python_rate / rust_rate,
+        "recorded_steps_per_s": steps / recorded_secs,
         "python_step_us": 1e6 / python_rate,
         "rust_step_us": 1e6 / rust_rate,
         "identical_predictions": identical,

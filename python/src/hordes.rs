@@ -547,15 +547,17 @@ impl Horde {
     /// in chunks whose steps each block of demons takes in a row (the
     /// numbers of stepping row by row, fewer trips to memory). With
     /// `predictions=True`, returns every demon's prediction after each row
-    /// (rows x demons, float64); else None. Stops at the first row refused
-    /// (raising), having learned the rows before it. Not for hordes with
-    /// custom cumulants.
-    #[pyo3(signature = (observations, *, predictions = false))]
+    /// (rows x demons, float64); else None. `chunks=False` steps row by row
+    /// instead (the same numbers; for timing the step itself). Stops at the
+    /// first row refused (raising), having learned the rows before it. Not
+    /// for hordes with custom cumulants.
+    #[pyo3(signature = (observations, *, predictions = false, chunks = true))]
     fn step_rows<'py>(
         &self,
         py: Python<'py>,
         observations: &Bound<'py, PyAny>,
         predictions: bool,
+        chunks: bool,
     ) -> PyResult<Option<Bound<'py, numpy::PyArray2<f64>>>> {
         if self.custom.is_some() {
             return Err(PyValueError::new_err(
@@ -586,11 +588,21 @@ impl Horde {
         let (result, seen, demons) = self.detached(py, |core| {
             let demons = core.len();
             let mut seen = Vec::with_capacity(if predictions { count * demons } else { 0 });
-            let result = core.step_recorded(readings.chunks_exact(width.max(1)), |_, v| {
+            let rows = readings.chunks_exact(width.max(1));
+            let mut keep = |v: &[f64]| {
                 if predictions {
                     seen.extend_from_slice(v);
                 }
-            });
+            };
+            let result = if chunks {
+                core.step_recorded(rows, |_, v| keep(v))
+            } else {
+                rows.into_iter().try_for_each(|row| {
+                    core.step(row, false)?;
+                    keep(core.predictions());
+                    Ok(())
+                })
+            };
             (result, seen, demons)
         })?;
         result.map_err(raise)?;

@@ -20,6 +20,7 @@ def test_prints_one_json_line_with_both_rates() -> None:
     assert (report["demons"], report["features"], report["steps"]) == (300, 5929, 60)
     assert report["steps_per_s"] > 0 and report["rust_steps_per_s"] > 0
     assert report["python_over_rust"] == report["steps_per_s"] / report["rust_steps_per_s"]
+    assert report["recorded_steps_per_s"] > 0
     assert report["identical_predictions"] is True
 
 

@@ -162,6 +162,9 @@ def test_step_rows_returns_the_predictions_after_every_row(observations: np.ndar
     got = in_rust.step_rows(rows[1:], predictions=True)
     assert got is not None and got.shape == (99, 300) and got.dtype == np.float64
     assert np.array_equal(got, np.array(expected))
+    row_by_row = horde.Horde.from_toml(horde.NEXTING_PRESET, demons=300)
+    row_by_row.start(rows[0])
+    assert np.array_equal(row_by_row.step_rows(rows[1:], predictions=True, chunks=False), got)
     assert np.any(got != 0.0)
     assert in_rust.step_rows(rows[:0], predictions=True).shape == (0, 300)
     bad = rows[1:4].copy()

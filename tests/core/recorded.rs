@@ -195,6 +195,22 @@ fn a_recorded_horde_saves_the_checkpoint_of_a_stepped_one() {
     std::fs::remove_dir_all(&d).unwrap();
 }
 
+/// Starts both hordes, steps `one` through `observations` and has `fast`
+/// learn them as a recording: every step's predictions must be the same bits.
+fn record_beside_stepping(one: &mut Horde, fast: &mut Horde, observations: &[Vec<f64>]) {
+    one.start(&[0.5; SENSORS]).unwrap();
+    fast.start(&[0.5; SENSORS]).unwrap();
+    let mut expected = Vec::new();
+    for o in observations {
+        one.step(o, false).unwrap();
+        expected.push(bits(one.predictions()));
+    }
+    fast.step_recorded(observations, |k, v| {
+        assert_eq!(bits(v), expected[k], "step {k}")
+    })
+    .unwrap();
+}
+
 /// Two deferred groups (TD accumulating, true online) and a direct one,
 /// the first demon of each fed a NaN cumulant once, in the middle of a chunk.
 fn freezing_horde(threads: usize) -> Horde {
@@ -239,17 +255,7 @@ fn a_demon_frozen_inside_a_chunk_keeps_the_weights_stepping_gives_it() {
         .collect();
     for threads in [1, 2] {
         let (mut one, mut fast) = (freezing_horde(threads), freezing_horde(threads));
-        one.start(&[0.5; SENSORS]).unwrap();
-        fast.start(&[0.5; SENSORS]).unwrap();
-        let mut expected = Vec::new();
-        for o in &observations {
-            one.step(o, false).unwrap();
-            expected.push(bits(one.predictions()));
-        }
-        fast.step_recorded(&observations, |k, v| {
-            assert_eq!(bits(v), expected[k], "step {k}")
-        })
-        .unwrap();
+        record_beside_stepping(&mut one, &mut fast, &observations);
         assert_eq!(all_weights(&fast), all_weights(&one));
         let frozen: Vec<_> = fast
             .nonfinite()
@@ -341,14 +347,6 @@ fn a_horde_with_a_user_written_demon_steps_a_recording_one_at_a_time() {
     let observations: Vec<Vec<f64>> = (0..2 * CHUNK_STEPS + 5)
         .map(|_| (0..SENSORS).map(|_| rng.next()).collect())
         .collect();
-    one.start(&[0.5; SENSORS]).unwrap();
-    fast.start(&[0.5; SENSORS]).unwrap();
-    let mut expected = Vec::new();
-    for o in &observations {
-        one.step(o, false).unwrap();
-        expected.push(bits(one.predictions()));
-    }
-    fast.step_recorded(&observations, |k, v| assert_eq!(bits(v), expected[k]))
-        .unwrap();
+    record_beside_stepping(&mut one, &mut fast, &observations);
     assert_eq!(bits(fast.predictions()), bits(one.predictions()));
 }

@@ -755,12 +755,13 @@ pub struct SweepGoals {
     /// Steps per second at 1,000 demons, all threads.
     pub steps_per_s_1000: f64,
     /// The same five for the stream learned as a recording.
-    pub recorded: RecordedGoals,
+    pub recorded: StepGoals,
 }
 
-/// [`SweepGoals`] of the stream learned as a recording.
+/// The goals' ratios of one way of stepping ([`SweepGoals`] has the online
+/// step's, and the recording's in `recorded`).
 #[derive(Clone, Debug, Serialize)]
-pub struct RecordedGoals {
+pub struct StepGoals {
     /// The largest bound ratio from 10,000 to 400,000 demons on all threads.
     pub bound_ratio_max: f64,
     /// The same on one thread.
@@ -844,50 +845,34 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
         baseline_steps: 0,
         ..opts.clone()
     })?;
-    let mid = || {
-        rows.iter()
-            .filter(|r| (10_000..=400_000).contains(&r.demons))
-    };
-    let fold = |f: fn(&SweepRow) -> f64, init: f64, pick: fn(f64, f64) -> f64| {
-        mid().map(f).fold(init, pick)
-    };
-    let updates_hi = fold(|r| r.demon_updates_per_s, 0.0, f64::max);
-    let updates_lo = fold(|r| r.demon_updates_per_s, f64::INFINITY, f64::min);
-    let rec_updates = |r: &SweepRow| r.recorded.steps_per_s * r.demons as f64;
-    let recorded = RecordedGoals {
-        bound_ratio_max: fold(|r| r.recorded.bound_ratio, 0.0, f64::max),
-        bound_ratio_max_one_thread: fold(|r| r.recorded.bound_ratio_one_thread, 0.0, f64::max),
-        updates_spread: mid().map(rec_updates).fold(0.0, f64::max)
-            / mid().map(rec_updates).fold(f64::INFINITY, f64::min),
-        speedup_min: rows
-            .iter()
-            .filter(|r| r.demons >= 10_000)
-            .map(|r| r.recorded.steps_per_s / r.recorded.steps_per_s_one_thread)
-            .fold(f64::INFINITY, f64::min),
-        steps_per_s_1000: rows
-            .iter()
-            .find(|r| r.demons == 1_000)
-            .map_or(f64::NAN, |r| r.recorded.steps_per_s),
-    };
+    let step = goals_of(&rows, |r| {
+        [
+            r.steps_per_s,
+            r.steps_per_s_one_thread,
+            r.bound_ratio,
+            r.bound_ratio_one_thread,
+        ]
+    });
     let goals = SweepGoals {
-        bound_ratio_max: fold(|r| r.bound_ratio, 0.0, f64::max),
-        bound_ratio_max_one_thread: fold(|r| r.bound_ratio_one_thread, 0.0, f64::max),
-        updates_spread: updates_hi / updates_lo,
-        speedup_min: rows
-            .iter()
-            .filter(|r| r.demons >= 10_000)
-            .map(|r| r.speedup_over_one_thread)
-            .fold(f64::INFINITY, f64::min),
+        bound_ratio_max: step.bound_ratio_max,
+        bound_ratio_max_one_thread: step.bound_ratio_max_one_thread,
+        updates_spread: step.updates_spread,
+        speedup_min: step.speedup_min,
         floor_speedup_min: rows
             .iter()
             .filter(|r| r.demons >= 10_000)
             .map(|r| r.floor_speedup_over_one_thread)
             .fold(f64::INFINITY, f64::min),
-        steps_per_s_1000: rows
-            .iter()
-            .find(|r| r.demons == 1_000)
-            .map_or(f64::NAN, |r| r.steps_per_s),
-        recorded,
+        steps_per_s_1000: step.steps_per_s_1000,
+        recorded: goals_of(&rows, |r| {
+            let t = &r.recorded;
+            [
+                t.steps_per_s,
+                t.steps_per_s_one_thread,
+                t.bound_ratio,
+                t.bound_ratio_one_thread,
+            ]
+        }),
     };
     Ok(Sweep {
         rows,
@@ -895,6 +880,31 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
         fixed_step_us: fixed.median_step_us,
         goals,
     })
+}
+
+/// The goals' ratios of one way of stepping, from each row's `figures` of
+/// it: steps per second on all threads and on one, bound ratio on all and on one.
+fn goals_of(rows: &[SweepRow], figures: impl Fn(&SweepRow) -> [f64; 4]) -> StepGoals {
+    let mid = || {
+        rows.iter()
+            .filter(|r| (10_000..=400_000).contains(&r.demons))
+    };
+    let updates = |r: &SweepRow| figures(r)[0] * r.demons as f64;
+    StepGoals {
+        bound_ratio_max: mid().map(|r| figures(r)[2]).fold(0.0, f64::max),
+        bound_ratio_max_one_thread: mid().map(|r| figures(r)[3]).fold(0.0, f64::max),
+        updates_spread: mid().map(updates).fold(0.0, f64::max)
+            / mid().map(updates).fold(f64::INFINITY, f64::min),
+        speedup_min: rows
+            .iter()
+            .filter(|r| r.demons >= 10_000)
+            .map(|r| figures(r)[0] / figures(r)[1])
+            .fold(f64::INFINITY, f64::min),
+        steps_per_s_1000: rows
+            .iter()
+            .find(|r| r.demons == 1_000)
+            .map_or(f64::NAN, |r| figures(r)[0]),
+    }
 }
 
 /// The sweep as a readable table.

@@ -27,9 +27,12 @@ const CHUNK: usize = 16;
 
 /// Writes `new(w, lane)`, rounded to f16 with the bits of `base`, over every
 /// weight w of a column; marks in `bad` the lanes whose value is not storable.
-/// With `F16C`, the column is widened into `wide` and narrowed back by the
-/// conversion instructions (exact both ways: every value stored is already
-/// an f16 value), the arithmetic between them the same.
+/// The column is widened into `wide` (with `F16C`, by the conversion
+/// instructions; exact both ways, as every value stored is an f16 value),
+/// updated there and narrowed back. The rare lane whose value may not be
+/// stored gets its weight back from the column before the narrowing: a
+/// select in the update's loop would be a masked store, which costs more
+/// than the rest of the loop on Zen 3.
 #[inline(always)]
 fn update_column<const F16C: bool, T>(
     col: &mut [u16],
@@ -39,27 +42,32 @@ fn update_column<const F16C: bool, T>(
     wide: &mut [f32],
     new: impl Fn(f32, T) -> f32,
 ) {
+    let wide = &mut wide[..col.len()];
+    widen::<F16C>(col, wide);
     let mut kept = 0u32;
-    if F16C {
-        let wide = &mut wide[..col.len()];
-        widen(col, wide);
-        for (i, (c, x)) in wide.iter_mut().zip(lanes.clone()).enumerate() {
-            let v = f16_stochastic(new(*c, x), lane_bits(base, i));
-            let ok = f16_storable(v);
-            *c = if ok { v } else { *c };
-            kept |= u32::from(!ok);
-        }
-        narrow(wide, col);
-    } else {
-        for (i, (h, x)) in col.iter_mut().zip(lanes.clone()).enumerate() {
-            let v = f16_stochastic(new(f16_to_f32(*h), x), lane_bits(base, i));
-            let ok = f16_storable(v);
-            *h = if ok { f32_to_f16(v) } else { *h };
-            kept |= u32::from(!ok);
-        }
+    for (i, (c, x)) in wide.iter_mut().zip(lanes.clone()).enumerate() {
+        let v = f16_stochastic(new(*c, x), lane_bits(base, i));
+        kept |= u32::from(!f16_storable(v));
+        *c = v;
     }
     if kept != 0 {
+        keep_unstorable(col, wide);
+    }
+    narrow::<F16C>(wide, col);
+    if kept != 0 {
         mark(col, lanes, base, bad, new);
+    }
+}
+
+/// Puts column `col`'s weight back wherever `wide` holds a value the store
+/// may not take.
+#[cold]
+#[inline(never)]
+fn keep_unstorable(col: &[u16], wide: &mut [f32]) {
+    for (c, &h) in wide.iter_mut().zip(col) {
+        if !f16_storable(*c) {
+            *c = f16_to_f32(h);
+        }
     }
 }
 
@@ -73,11 +81,12 @@ fn whole_vectors(n: usize) -> usize {
     }
 }
 
-/// `wide` = the f32 values of f16 bits `h` (F16C; exact).
+/// `wide` = the f32 values of f16 bits `h` (exact; with `F16C`, its
+/// instructions for whole vectors of 8).
 #[inline(always)]
-fn widen(h: &[u16], wide: &mut [f32]) {
+fn widen<const F16C: bool>(h: &[u16], wide: &mut [f32]) {
     let n = h.len().min(wide.len());
-    let whole = whole_vectors(n);
+    let whole = if F16C { whole_vectors(n) } else { 0 };
     #[cfg(target_arch = "x86_64")]
     for k in (0..whole).step_by(8) {
         use std::arch::x86_64::{__m128i, _mm_loadu_si128, _mm256_cvtph_ps, _mm256_storeu_ps};
@@ -93,11 +102,12 @@ fn widen(h: &[u16], wide: &mut [f32]) {
     }
 }
 
-/// `h` = the f16 bits of `wide`, every one an f16 value (F16C; exact).
+/// `h` = the f16 bits of `wide`, every one an f16 value of magnitude at
+/// most 65,504 (exact; with `F16C`, its instructions for whole vectors of 8).
 #[inline(always)]
-fn narrow(wide: &[f32], h: &mut [u16]) {
+fn narrow<const F16C: bool>(wide: &[f32], h: &mut [u16]) {
     let n = h.len().min(wide.len());
-    let whole = whole_vectors(n);
+    let whole = if F16C { whole_vectors(n) } else { 0 };
     #[cfg(target_arch = "x86_64")]
     for k in (0..whole).step_by(8) {
         use std::arch::x86_64::{
@@ -322,12 +332,12 @@ mod tests {
         let h = finite_patterns();
         assert_ne!(h.len() % 8, 0);
         let mut wide = vec![0.0f32; h.len()];
-        widen(&h, &mut wide);
+        widen::<true>(&h, &mut wide);
         for (&h, &v) in h.iter().zip(&wide) {
             assert_eq!(v.to_bits(), f16_to_f32(h).to_bits(), "pattern {h:#06x}");
         }
         let mut back = vec![0u16; h.len()];
-        narrow(&wide, &mut back);
+        narrow::<true>(&wide, &mut back);
         assert_eq!(back, h);
         let mut tmp = vec![1.5f32; h.len()];
         add_widened::<true>(&mut tmp, &h);
@@ -407,7 +417,15 @@ mod tests {
                 }),
             ),
         ];
-        for (name, kernel) in &kernels {
+        // What each kernel computes for lane i of the k-th column from weight c.
+        type Update<'a> = dyn Fn(usize, usize, f32) -> f32 + 'a;
+        let updates: [Box<Update<'_>>; 4] = [
+            Box::new(|k, i, c| c + a[k] * va[i]),
+            Box::new(|k, i, c| c + a[k] * va[i] + b[k] * vb[i]),
+            Box::new(|k, i, c| (f64::from(c) + a64[k] * s[i]) as f32),
+            Box::new(|k, i, c| (f64::from(c) + a64[k] * r[rows[k] as usize * len + i]) as f32),
+        ];
+        for ((name, kernel), update) in kernels.iter().zip(&updates) {
             let mut out = Vec::new();
             for f16c in [false, true] {
                 let (mut w, mut bad, mut wide) = (w0.clone(), vec![0u32; len], vec![0.0; len]);
@@ -417,6 +435,33 @@ mod tests {
             assert_ne!(out[0].0, w0, "{name} wrote nothing");
             assert!(out[0].1.contains(&1), "{name} marked no lane");
             assert_eq!(out[0], out[1], "{name}");
+            // Lane by lane, as the store's rule says: a value that is not
+            // storable is not stored and its lane is marked; in a column with
+            // such a lane, so is every lane the same update would carry out
+            // of range next.
+            let (mut w, mut bad) = (w0.clone(), vec![0u32; len]);
+            for (k, &j) in cols.iter().enumerate() {
+                let base = column_base(7, j);
+                let col = &mut w[j as usize * len..][..len];
+                let rounded = |i: usize, h: u16| {
+                    f16_stochastic(update(k, i, f16_to_f32(h)), lane_bits(base, i))
+                };
+                let mut refused = false;
+                for (i, h) in col.iter_mut().enumerate() {
+                    let v = rounded(i, *h);
+                    if f16_storable(v) {
+                        *h = f32_to_f16(v);
+                    } else {
+                        refused = true;
+                    }
+                }
+                for (i, &h) in col.iter().enumerate() {
+                    if refused && !f16_storable(rounded(i, h)) {
+                        bad[i] = 1;
+                    }
+                }
+            }
+            assert_eq!(out[0], (w, bad), "{name} against the lane-by-lane rule");
         }
         let every: Vec<u32> = (0..features as u32).rev().collect();
         let mut sums = Vec::new();

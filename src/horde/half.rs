@@ -350,6 +350,31 @@ mod tests {
         }
     }
 
+    #[test]
+    fn a_lane_whose_update_is_nan_keeps_its_weight_and_is_marked() {
+        // Lane 1: f32::MAX * 4 - f32::MAX * 4 is inf - inf, NaN.
+        let len = 20;
+        let (mut va, mut vb) = (vec![0.5f32; len], vec![0.25f32; len]);
+        (va[1], vb[1]) = (f32::MAX, f32::MAX);
+        let w0: Vec<u16> = (0..2 * len as u16).map(|k| 0x3C00 + k).collect();
+        for f16c in [false, true] {
+            if f16c && !has_f16c() {
+                continue;
+            }
+            let (mut w, mut bad, mut wide) = (w0.clone(), vec![0u32; len], vec![0.0; len]);
+            let (a, b) = ((&[4.0f32][..], &va[..]), (&[-4.0f32][..], &vb[..]));
+            if f16c {
+                axpy2_impl::<true>(&mut w, len, &[1], a, b, 3, &mut bad, &mut wide);
+            } else {
+                axpy2_impl::<false>(&mut w, len, &[1], a, b, 3, &mut bad, &mut wide);
+            }
+            assert_eq!(w[len + 1], w0[len + 1], "the NaN lane's weight changed");
+            assert_eq!(bad[1], 1, "the NaN lane is not marked");
+            assert_ne!(w[len..], w0[len..], "the other lanes were not written");
+            assert_eq!(w[..len], w0[..len], "another column was written");
+        }
+    }
+
     /// Columns of f16 weights across the range (subnormal, near the limit)
     /// and update lanes large enough that some writes overflow.
     fn columns(rng: &mut Xoshiro256PlusPlus, features: usize, len: usize) -> Vec<u16> {

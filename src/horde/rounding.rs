@@ -93,7 +93,8 @@ pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
     let fixed = below_normal_fixed(a, 1u64 << 40);
     let units = (fixed + (random & 0xFFFF) as i32) >> 16;
     let tiny = units as f32 * F16_TINY;
-    let y = if a >= F16_MIN_NORMAL { normal } else { tiny };
+    // NaN takes the normal path, and stays NaN (never storable).
+    let y = if a < F16_MIN_NORMAL { tiny } else { normal };
     let y = if y > F16_MAX { f32::INFINITY } else { y };
     y.copysign(x)
 }
@@ -289,6 +290,10 @@ mod tests {
             for k in 0..1000u64 {
                 assert_eq!(f16_stochastic(x, splitmix(k) as u32), x, "{h:#x}");
             }
+        }
+        for k in 0..1000u64 {
+            let y = f16_stochastic(f32::NAN, splitmix(k) as u32);
+            assert!(y.is_nan() && !f16_storable(y), "NaN rounded to {y}");
         }
         assert_eq!(f16_stochastic(70_000.0, 0), f32::INFINITY);
         assert_eq!(f16_stochastic(-70_000.0, 0), f32::NEG_INFINITY);

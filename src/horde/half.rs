@@ -17,9 +17,10 @@
 //! is there too, else AVX2; elsewhere they convert with integer arithmetic.
 //! Every path gives the same bits (the tests below).
 
-use super::kernels::{AHEAD, dispatch, prefetch_column};
+use super::kernels::{AHEAD, STREAMS, dispatch, prefetch_column};
 use super::rounding::{
-    column_base, f16_stochastic, f16_storable, f16_to_f32, f32_to_f16, lane_bits,
+    F16_MAX, LANE_STEP, column_base, f16_stochastic, f16_stochastic_magnitude, f16_storable,
+    f16_to_f32, f32_to_f16, lane_bits, lane_mix,
 };
 
 /// Adds columns in f32 partial sums of this many, then into f64 (as the f32 kernels).
@@ -44,17 +45,22 @@ fn update_column<const F16C: bool, T>(
 ) {
     let wide = &mut wide[..col.len()];
     widen::<F16C>(col, wide);
-    let mut kept = 0u32;
-    for (i, (c, x)) in wide.iter_mut().zip(lanes.clone()).enumerate() {
-        let v = f16_stochastic(new(*c, x), lane_bits(base, i));
-        kept |= u32::from(!f16_storable(v));
-        *c = v;
+    // The largest magnitude written, as bits (NaN's lie above every finite
+    // one), and lane i's i * LANE_STEP of `lane_bits`, counted up.
+    let (mut largest, mut step) = (0u32, 0u32);
+    for (c, x) in wide.iter_mut().zip(lanes.clone()) {
+        let v = new(*c, x);
+        let y = f16_stochastic_magnitude(v, lane_mix(base ^ step));
+        step = step.wrapping_add(LANE_STEP);
+        largest = largest.max(y.to_bits());
+        *c = y.copysign(v);
     }
-    if kept != 0 {
+    let kept = largest > F16_MAX.to_bits();
+    if kept {
         keep_unstorable(col, wide);
     }
     narrow::<F16C>(wide, col);
-    if kept != 0 {
+    if kept {
         mark(col, lanes, base, bad, new);
     }
 }
@@ -166,6 +172,40 @@ fn add_widened<const F16C: bool>(tmp: &mut [f32], h: &[u16]) {
     }
 }
 
+/// `tmp` += the [`STREAMS`] columns of `group`, each lane adding them in
+/// order (the bits of one column after another), all read in one sweep over
+/// the lanes as the f32 pass 1 reads them.
+#[inline(always)]
+fn add_group_widened<const F16C: bool>(w: &[u16], len: usize, group: &[u32], tmp: &mut [f32]) {
+    let cols: [&[u16]; STREAMS] = std::array::from_fn(|k| &w[group[k] as usize * len..][..len]);
+    let n = len.min(tmp.len());
+    let whole = if F16C { whole_vectors(n) } else { 0 };
+    #[cfg(target_arch = "x86_64")]
+    for k in (0..whole).step_by(8) {
+        use std::arch::x86_64::{
+            __m128i, _mm_loadu_si128, _mm256_add_ps, _mm256_cvtph_ps, _mm256_loadu_ps,
+            _mm256_storeu_ps,
+        };
+        // SAFETY: as in `widen`: k + 8 <= n, within `tmp` and every column.
+        unsafe {
+            let t = tmp.as_mut_ptr().add(k);
+            let mut sum = _mm256_loadu_ps(t);
+            for c in &cols {
+                let v = _mm256_cvtph_ps(_mm_loadu_si128(c.as_ptr().add(k).cast::<__m128i>()));
+                sum = _mm256_add_ps(sum, v);
+            }
+            _mm256_storeu_ps(t, sum);
+        }
+    }
+    for (i, t) in tmp.iter_mut().enumerate().take(n).skip(whole) {
+        let mut sum = *t;
+        for c in &cols {
+            sum += f16_to_f32(c[i]);
+        }
+        *t = sum;
+    }
+}
+
 #[inline(always)]
 fn sum_columns_impl<const F16C: bool>(
     w: &[u16],
@@ -175,12 +215,13 @@ fn sum_columns_impl<const F16C: bool>(
     tmp: &mut [f32],
 ) {
     acc.iter_mut().for_each(|a| *a = 0.0);
-    for (c, chunk) in x.chunks(CHUNK).enumerate() {
+    for chunk in x.chunks(CHUNK) {
         tmp.iter_mut().for_each(|t| *t = 0.0);
-        for (k, &j) in chunk.iter().enumerate() {
-            if let Some(&next) = x.get(c * CHUNK + k + AHEAD) {
-                prefetch_column(w, len, next);
-            }
+        let mut streams = chunk.chunks_exact(STREAMS);
+        for group in streams.by_ref() {
+            add_group_widened::<F16C>(w, len, group, tmp);
+        }
+        for &j in streams.remainder() {
             add_widened::<F16C>(tmp, &w[j as usize * len..][..len]);
         }
         for (a, &t) in acc.iter_mut().zip(tmp.iter()) {

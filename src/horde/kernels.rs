@@ -113,7 +113,7 @@ pub(crate) fn prefetch_column<T>(w: &[T], len: usize, j: u32) {
 /// more of the memory system busy than one column at a time with its
 /// successors prefetched: on nexting, 19% less step at 100,000 demons on one
 /// thread and 8% at 6,156 on two (16 at once was no faster).
-const STREAMS: usize = 8;
+pub(crate) const STREAMS: usize = 8;
 
 #[inline(always)]
 fn sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32]) {

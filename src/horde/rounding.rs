@@ -84,6 +84,16 @@ const F16_TINY: f32 = 5.960_464_5e-8;
 /// returned unchanged. Branch-free, so that a column's loop vectorises.
 #[inline(always)]
 pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
+    let y = f16_stochastic_magnitude(x, random);
+    let y = if y > F16_MAX { f32::INFINITY } else { y };
+    y.copysign(x)
+}
+
+/// The magnitude [`f16_stochastic`] rounds `x` to, before a value beyond
+/// 65,504 becomes infinite (NaN stays NaN): what a kernel that checks
+/// every value it stores needs.
+#[inline(always)]
+pub(crate) fn f16_stochastic_magnitude(x: f32, random: u32) -> f32 {
     let a = x.abs();
     let normal = f32::from_bits(a.to_bits().wrapping_add(random & 0x1FFF) & !0x1FFF);
     // Below the normal range in fixed point: |x| in units of 2^-24 with 16
@@ -94,9 +104,7 @@ pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
     let units = (fixed + (random & 0xFFFF) as i32) >> 16;
     let tiny = units as f32 * F16_TINY;
     // NaN takes the normal path, and stays NaN (never storable).
-    let y = if a < F16_MIN_NORMAL { tiny } else { normal };
-    let y = if y > F16_MAX { f32::INFINITY } else { y };
-    y.copysign(x)
+    if a < F16_MIN_NORMAL { tiny } else { normal }
 }
 
 /// `x` rounded to the nearest f16 value (ties away from zero in the normal
@@ -149,7 +157,16 @@ pub(crate) fn f32_to_f16(x: f32) -> u16 {
 /// 64-bit mix), cheap enough that a column's loop stays near memory speed.
 #[inline(always)]
 pub(crate) fn lane_bits(base: u32, i: usize) -> u32 {
-    let mut h = base ^ (i as u32).wrapping_mul(0x9E37_79B9);
+    lane_mix(base ^ (i as u32).wrapping_mul(LANE_STEP))
+}
+
+/// What lane i adds to the column's base before the mix of [`lane_bits`]:
+/// i * LANE_STEP, which a loop over the lanes can count up.
+pub(crate) const LANE_STEP: u32 = 0x9E37_79B9;
+
+/// The mix of [`lane_bits`].
+#[inline(always)]
+pub(crate) fn lane_mix(mut h: u32) -> u32 {
     h ^= h >> 15;
     h = h.wrapping_mul(0x846C_A68B);
     h ^ (h >> 16)

@@ -66,8 +66,10 @@ pub(crate) struct Block {
     pub bad: Vec<u32>,
     /// A column widened to f32 while the f16 kernels write it (f16 store only).
     pub wide: Vec<f32>,
-    /// A bound on the magnitude of every stored weight (W or U, and H): a
-    /// write is checked only when its changes could carry one past the limit.
+    /// A bound on the magnitude of every stored weight (W or U, and H) of
+    /// the demons still learning, the only weights a write changes (a frozen
+    /// demon's updates are 0): a write is checked only when its changes
+    /// could carry one past the limit.
     pub w_max: f64,
     /// A bound on the magnitude of the live rows R' (deferred groups).
     pub r_max: f64,
@@ -80,6 +82,9 @@ pub(crate) struct Block {
     pub rounder: Option<Rounder>,
     /// Demons frozen (those with `nonfinite` set).
     pub frozen: usize,
+    /// Demons frozen since the block was made (a thawed one stays counted),
+    /// and that count when `w_max` was last measured from the weights.
+    freezes: (u64, u64),
     /// alpha_t of each demon for `alpha_for` active features.
     alpha_now: Vec<f64>,
     alpha_for: Option<usize>,
@@ -213,6 +218,7 @@ impl Block {
             pending: Vec::new(),
             rounder: None,
             frozen: 0,
+            freezes: (0, 0),
             alpha_now: vec![0.0; len],
             alpha_for: None,
             cz: vec![0.0; len],
@@ -438,6 +444,7 @@ impl Block {
             self.nonfinite[i] = Some(step);
             self.froze = true;
             self.frozen += 1;
+            self.freezes.0 += 1;
         }
     }
 
@@ -822,9 +829,43 @@ impl Block {
         match view.epochs {
             Epochs::Now(epochs) => self.settle_frozen(input.step, epochs),
             Epochs::Later => {}
-            Epochs::Direct => self.froze = false,
+            Epochs::Direct => {
+                self.froze = false;
+                self.rebound_after_freezing();
+            }
         }
         input.lap(&mut clock, |p| &p.epochs);
+    }
+
+    /// Once demons have frozen (and a deferred group's have had their
+    /// deferred weight moved into U, their S and R' zeroed), measures the
+    /// block's bounds again from the demons still
+    /// learning: a diverged demon stops raising them, so its block's writes
+    /// go back to unchecked where the others' weights allow (checked writes
+    /// cost about a third more step on nexting with one such demon). The
+    /// same numbers either way: an unchecked write is one the bounds show
+    /// to be storable.
+    pub(crate) fn rebound_after_freezing(&mut self) {
+        let (freezes, measured) = self.freezes;
+        if freezes == measured || self.half {
+            return;
+        }
+        self.freezes.1 = freezes;
+        let learning: Vec<f32> = (0..self.stride)
+            .map(|i| f32::from(u8::from(self.nonfinite.get(i) == Some(&None))))
+            .collect();
+        let largest = |w: &[f32]| {
+            w.chunks_exact(self.stride)
+                .map(|col| {
+                    col.iter()
+                        .zip(&learning)
+                        .fold(0.0f32, |m, (&w, &l)| m.max((w * l).abs()))
+                })
+                .fold(0.0f32, f32::max)
+        };
+        let h = self.gtd.as_ref().map_or(0.0, |g| largest(&g.h));
+        self.w_max = f64::from(largest(&self.w).max(h));
+        self.r_max = max_abs(&self.r);
     }
 
     /// Moves the deferred weight of the demons frozen at `step` into U, with
@@ -836,6 +877,7 @@ impl Block {
                     self.materialize(i, epochs);
                 }
             }
+            self.rebound_after_freezing();
         }
     }
 
@@ -873,8 +915,8 @@ impl Block {
                     self.w16[k] = f32_to_f16(moved);
                 }
             } else if moved.abs() <= kernels::WEIGHT_LIMIT {
+                // No write changes this weight again: `w_max` need not cover it.
                 self.w[k] = moved;
-                self.w_max = self.w_max.max(f64::from(moved.abs()));
             }
         }
         self.s[i] = 0.0;
@@ -1067,6 +1109,76 @@ mod tests {
                         .all(|(k, &w)| !padding(k) || w == 0.0)
                 );
             }
+        }
+    }
+
+    /// A demon that diverges (alpha = 3 / |x|) drives its block's bound to
+    /// the limit, so that every write is checked; once it is frozen, the
+    /// bound comes from the demons still learning and the writes are
+    /// unchecked again, for every learner and trace method.
+    #[test]
+    fn a_block_whose_diverged_demon_froze_writes_unchecked_again() {
+        use crate::DemonSpec;
+        use crate::features::{TileCoderBuilder, TileGroup};
+        use crate::horde::{Horde, TraceMethod};
+        use crate::learn::{Answer, Learner, Trace};
+        use crate::question::Question;
+        let coder = TileCoderBuilder::new(3, 4)
+            .group(TileGroup::joint(&[(0, 0.0, 1.0, 4), (1, 0.0, 1.0, 4)]))
+            .group(TileGroup::single(2, 0.0, 1.0, 6))
+            .bias(true)
+            .build()
+            .unwrap();
+        let learners = [
+            Learner::Td(Trace::Accumulating),
+            Learner::Td(Trace::Replacing),
+            Learner::Gtd,
+        ];
+        let methods = [TraceMethod::DIRECT, TraceMethod::DEFERRED];
+        for (learner, method) in learners.into_iter().flat_map(|l| methods.map(|m| (l, m))) {
+            let what = format!("{learner:?} {method:?}");
+            let mut b = Horde::builder(coder.clone())
+                .threads(1)
+                .trace_method(method);
+            for (k, alpha) in [0.1, 3.0, 0.2].into_iter().enumerate() {
+                let answer = match learner {
+                    Learner::Gtd => Answer::gtd(
+                        0.8,
+                        StepSize::PerActive(alpha),
+                        StepSize::PerActive(alpha / 10.0),
+                    ),
+                    _ => Answer::td(0.8, StepSize::PerActive(alpha)).with_learner(learner),
+                };
+                let q = Question::new(Cumulant::Constant(1.0), 0.9);
+                b.add(DemonSpec::new(format!("demon {k}"), q, answer))
+                    .unwrap();
+            }
+            let mut h = b.build().unwrap();
+            let mut x = 0.37f64;
+            let mut next = || {
+                x = (x * 3.7 + 0.11).fract();
+                [x, (x * 7.3).fract(), (x * 1.9).fract()]
+            };
+            h.start(&next()).unwrap();
+            let (mut checked, mut steps) = (false, 0);
+            while h.nonfinite().is_empty() {
+                h.step(&next(), false).unwrap();
+                checked |= h.groups[0].blocks[0].w_max >= UNCHECKED_BELOW;
+                steps += 1;
+                assert!(steps < 50_000, "{what}: the demon never froze");
+            }
+            assert!(checked, "{what}: the writes were never checked");
+            assert_eq!(h.nonfinite()[0].0.index(), 1, "{what}");
+            for _ in 0..10 {
+                h.step(&next(), false).unwrap();
+            }
+            let block = &h.groups[0].blocks[0];
+            assert_eq!((h.groups.len(), h.groups[0].blocks.len()), (1, 1), "{what}");
+            assert!(
+                block.w_max < 1e6,
+                "{what}: the bound stays at {}",
+                block.w_max
+            );
         }
     }
 }

@@ -113,6 +113,7 @@ impl Block {
         kernels::add(&mut gtd.h, len, input.x, &gtd.h_now, bad);
         self.gtd = Some(gtd);
         self.freeze_bad(input.step);
+        self.rebound_after_freezing();
         input.lap(&mut clock, |p| &p.pass2);
     }
 }

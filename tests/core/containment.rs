@@ -195,19 +195,34 @@ fn a_nan_cumulant_for_one_step_freezes_only_its_demon_for_every_learner_and_meth
 
 /// Runs `h` until its bad demon freezes (at most `steps`), then 100 more
 /// steps; the bad demon's weights must be finite and unchanged from the
-/// step it froze. Returns the step it froze at.
+/// step it froze, and the healthy demon's prediction after every step that
+/// of `alone`, a horde of the healthy demon only, to the bit. Returns the
+/// step it froze at.
 fn freezes_at_finite_weights(
     h: &mut Horde,
+    mut alone: Horde,
     what: &str,
     steps: u64,
     signal: impl Fn(u64) -> f64,
 ) -> u64 {
     let mut rng = Lcg(5);
-    h.start(&observation(&mut rng, signal(0))).unwrap();
+    let first = observation(&mut rng, signal(0));
+    h.start(&first).unwrap();
+    alone.start(&first).unwrap();
+    let mut step = |h: &mut Horde, t: u64| {
+        let o = observation(&mut rng, signal(t));
+        h.step(&o, false).unwrap();
+        alone.step(&o, false).unwrap();
+        assert_eq!(
+            prediction(h, GOOD).to_bits(),
+            prediction(&alone, GOOD).to_bits(),
+            "{what}: the healthy demon's prediction at step {t}"
+        );
+    };
     let mut frozen = None;
     let mut t = 0;
     while t < steps && frozen.is_none() {
-        h.step(&observation(&mut rng, signal(t)), false).unwrap();
+        step(h, t);
         frozen = h.nonfinite().first().map(|&(id, at)| {
             assert_eq!(id.index(), BAD, "{what}: the healthy demon froze");
             at
@@ -217,8 +232,7 @@ fn freezes_at_finite_weights(
     let at = frozen.unwrap_or_else(|| panic!("{what}: never froze in {steps} steps"));
     let then = weights(h);
     for k in 0..100 {
-        h.step(&observation(&mut rng, signal(t + k)), false)
-            .unwrap();
+        step(h, t + k);
     }
     assert!(prediction(h, BAD).is_finite(), "{what}: prediction");
     assert!(prediction(h, GOOD).is_finite(), "{what}: the healthy demon");
@@ -241,7 +255,8 @@ fn a_cumulant_beyond_f32_freezes_its_demon_before_a_weight_overflows() {
         for method in METHODS {
             let what = format!("{learner:?} {method:?}");
             let mut h = horde(learner, method, Some(growing.clone()), 0.1);
-            let at = freezes_at_finite_weights(&mut h, &what, 400, signal);
+            let alone = horde(learner, method, None, 0.1);
+            let at = freezes_at_finite_weights(&mut h, alone, &what, 400, signal);
             eprintln!("{what}: froze at step {at}");
         }
     }
@@ -255,7 +270,8 @@ fn a_diverging_demon_freezes_at_finite_weights() {
         for method in METHODS {
             let what = format!("{learner:?} {method:?}");
             let mut h = horde(learner, method, Some(Cumulant::Constant(1.0)), 3.0);
-            let at = freezes_at_finite_weights(&mut h, &what, 20_000, |_| 0.0);
+            let alone = horde(learner, method, None, 3.0);
+            let at = freezes_at_finite_weights(&mut h, alone, &what, 20_000, |_| 0.0);
             eprintln!("{what}: diverged, froze at step {at}");
         }
     }

@@ -18,7 +18,7 @@ use super::lanes::{LaneStep, Lanes, lanes_delta, lanes_update};
 use super::rounding::{
     F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
-use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, max_abs32, slot};
+use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
 
@@ -839,33 +839,17 @@ impl Block {
 
     /// Once demons have frozen (and a deferred group's have had their
     /// deferred weight moved into U, their S and R' zeroed), measures the
-    /// block's bounds again from the demons still
-    /// learning: a diverged demon stops raising them, so its block's writes
-    /// go back to unchecked where the others' weights allow (checked writes
-    /// cost about a third more step on nexting with one such demon). The
-    /// same numbers either way: an unchecked write is one the bounds show
-    /// to be storable.
+    /// block's bounds again: a diverged demon stops raising them, so its
+    /// block's writes go back to unchecked where the others' weights allow
+    /// (checked writes cost about a third more step on nexting with one such
+    /// demon). The same numbers either way: an unchecked write is one the
+    /// bounds show to be storable.
     pub(crate) fn rebound_after_freezing(&mut self) {
         let (freezes, measured) = self.freezes;
-        if freezes == measured || self.half {
-            return;
+        if freezes != measured && !self.half {
+            self.freezes.1 = freezes;
+            self.measure_bounds();
         }
-        self.freezes.1 = freezes;
-        let learning: Vec<f32> = (0..self.stride)
-            .map(|i| f32::from(u8::from(self.nonfinite.get(i) == Some(&None))))
-            .collect();
-        let largest = |w: &[f32]| {
-            w.chunks_exact(self.stride)
-                .map(|col| {
-                    col.iter()
-                        .zip(&learning)
-                        .fold(0.0f32, |m, (&w, &l)| m.max((w * l).abs()))
-                })
-                .fold(0.0f32, f32::max)
-        };
-        let h = self.gtd.as_ref().map_or(0.0, |g| largest(&g.h));
-        self.w_max = f64::from(largest(&self.w).max(h));
-        self.r_max = max_abs(&self.r);
     }
 
     /// Moves the deferred weight of the demons frozen at `step` into U, with
@@ -927,13 +911,28 @@ impl Block {
 }
 
 impl Block {
-    /// Sets the bounds from the weights and rows as they are (after a load).
+    /// Sets the bounds from the weights and rows as they are (after a load,
+    /// or once demons froze): `w_max` from the demons still learning, whose
+    /// weights alone a write changes (see [`rebound_after_freezing`](Self::rebound_after_freezing)).
     pub(crate) fn measure_bounds(&mut self) {
-        self.w_max = if self.half {
-            f64::INFINITY
+        if self.half {
+            self.w_max = f64::INFINITY;
         } else {
-            max_abs32(&self.w).max(self.gtd.as_ref().map_or(0.0, |g| max_abs32(&g.h)))
-        };
+            let learning: Vec<f32> = (0..self.stride)
+                .map(|i| f32::from(u8::from(self.nonfinite.get(i) == Some(&None))))
+                .collect();
+            let largest = |w: &[f32]| {
+                w.chunks_exact(self.stride)
+                    .map(|col| {
+                        col.iter()
+                            .zip(&learning)
+                            .fold(0.0f32, |m, (&w, &l)| m.max((w * l).abs()))
+                    })
+                    .fold(0.0f32, f32::max)
+            };
+            let h = self.gtd.as_ref().map_or(0.0, |g| largest(&g.h));
+            self.w_max = f64::from(largest(&self.w).max(h));
+        }
         self.r_max = max_abs(&self.r);
     }
 }
@@ -1137,23 +1136,23 @@ mod tests {
         let methods = [TraceMethod::DIRECT, TraceMethod::DEFERRED];
         for (learner, method) in learners.into_iter().flat_map(|l| methods.map(|m| (l, m))) {
             let what = format!("{learner:?} {method:?}");
-            let mut b = Horde::builder(coder.clone())
-                .threads(1)
-                .trace_method(method);
-            for (k, alpha) in [0.1, 3.0, 0.2].into_iter().enumerate() {
-                let answer = match learner {
-                    Learner::Gtd => Answer::gtd(
-                        0.8,
-                        StepSize::PerActive(alpha),
-                        StepSize::PerActive(alpha / 10.0),
-                    ),
-                    _ => Answer::td(0.8, StepSize::PerActive(alpha)).with_learner(learner),
-                };
-                let q = Question::new(Cumulant::Constant(1.0), 0.9);
-                b.add(DemonSpec::new(format!("demon {k}"), q, answer))
-                    .unwrap();
-            }
-            let mut h = b.build().unwrap();
+            let build = || {
+                let mut b = Horde::builder(coder.clone())
+                    .threads(1)
+                    .trace_method(method);
+                for (k, alpha) in [0.1, 3.0, 0.2].into_iter().enumerate() {
+                    let a = StepSize::PerActive(alpha);
+                    let answer = match learner {
+                        Learner::Gtd => Answer::gtd(0.8, a, StepSize::PerActive(alpha / 10.0)),
+                        _ => Answer::td(0.8, a).with_learner(learner),
+                    };
+                    let q = Question::new(Cumulant::Constant(1.0), 0.9);
+                    b.add(DemonSpec::new(format!("demon {k}"), q, answer))
+                        .unwrap();
+                }
+                b.build().unwrap()
+            };
+            let mut h = build();
             let mut x = 0.37f64;
             let mut next = || {
                 x = (x * 3.7 + 0.11).fract();
@@ -1172,13 +1171,22 @@ mod tests {
             for _ in 0..10 {
                 h.step(&next(), false).unwrap();
             }
-            let block = &h.groups[0].blocks[0];
             assert_eq!((h.groups.len(), h.groups[0].blocks.len()), (1, 1), "{what}");
-            assert!(
-                block.w_max < 1e6,
-                "{what}: the bound stays at {}",
-                block.w_max
-            );
+            let w_max = h.groups[0].blocks[0].w_max;
+            assert!(w_max < 1e6, "{what}: the bound stays at {w_max}");
+            // And so in a horde resumed from a checkpoint of it.
+            let path = std::env::temp_dir().join(format!(
+                "horde-rebound-{}-{learner:?}-{}.ckpt",
+                std::process::id(),
+                matches!(method, TraceMethod::Deferred { .. })
+            ));
+            h.save_checkpoint(&path).unwrap();
+            let mut resumed = build();
+            let loaded = resumed.load_checkpoint(&path);
+            std::fs::remove_file(&path).unwrap();
+            loaded.unwrap();
+            let w_max = resumed.groups[0].blocks[0].w_max;
+            assert!(w_max < 1e6, "{what}: the resumed bound is {w_max}");
         }
     }
 }

@@ -259,6 +259,10 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     } else {
         None
     };
+    // Every page of the weights in before the warm-up, as the timing
+    // experiments start: the first write to a page of columns no step has
+    // reached yet would otherwise fault it in, clearing 2 MiB, inside a step.
+    horde.make_resident();
     let mut sensors = workload::Sensors::new(opts.seed);
     horde.start(sensors.values())?;
     if let Some(e) = &mut exact {

@@ -409,6 +409,11 @@ class Horde:
         """RUPEE of a demon monitored with the ``rupee`` argument."""
     def reset_demon(self, demon: int) -> None:
         """Zeroes a batched demon's weights and diagnostics and lets a frozen demon learn again."""
+    def make_resident(self) -> None:
+        """Faults every page of the weights in, so that no later step pays the
+        page fault of a first write to a page (2 MiB of columns): call it once
+        before the steps whose time matters, as a reactive agent does. The
+        numbers are unchanged. Runs with the GIL released."""
     def save(self, path: str | PathLike[str]) -> None:
         """Saves everything the horde has learned to ``path``, atomically, in the
         checkpoint format of the Rust crate. Runs with the GIL released."""

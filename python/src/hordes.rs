@@ -727,6 +727,14 @@ impl Horde {
         self.with(py, |core| core.reset(id))?.map_err(raise)
     }
 
+    /// Faults every page of the weights in, so that no later step pays the
+    /// page fault of a first write to a page (2 MiB of columns): call it once
+    /// before the steps whose time matters, as a reactive agent does. The
+    /// numbers are unchanged. Runs with the GIL released.
+    fn make_resident(&self, py: Python<'_>) -> PyResult<()> {
+        self.detached(py, |core| core.make_resident())
+    }
+
     /// Saves everything the horde has learned to `path`, atomically, in the
     /// checkpoint format of the Rust crate. Runs with the GIL released.
     fn save(&self, py: Python<'_>, path: PathBuf) -> PyResult<()> {

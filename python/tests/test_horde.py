@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import doctest
+import os
 
 import numpy as np
 import pytest
@@ -184,6 +185,26 @@ def test_step_rows_returns_the_predictions_after_every_row(observations: np.ndar
     with pytest.raises(ValueError, match="sensor 5"):
         in_rust.step_rows(bad, predictions=True)
     assert in_rust.steps == one_by_one.steps + 2
+
+
+def resident_bytes() -> int:
+    """This process's resident memory (Linux)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/statm"), reason="reads /proc/self/statm")
+def test_make_resident_faults_the_weights_in_and_changes_no_number() -> None:
+    # 2,000 nexting demons: 5,929 features x 2,000 lanes of f32, 47 MB.
+    def nexting() -> horde.Horde:
+        return horde.Horde.from_toml(horde.NEXTING_PRESET, demons=2000)
+
+    resident, lazy = nexting(), nexting()
+    before = resident_bytes()
+    resident.make_resident()
+    assert resident_bytes() - before >= 0.9 * 5929 * 2000 * 4
+    rows = drifting_rows(9, 40)
+    assert np.array_equal(stepped_row_by_row(resident, rows), stepped_row_by_row(lazy, rows))
 
 
 def test_step_rows_skips_missing_readings_as_steps_do() -> None:

@@ -148,36 +148,18 @@ fn mark<T>(
     }
 }
 
-/// `tmp` += the f32 values of f16 bits `h`, lane by lane (F16C for whole
-/// vectors of 8).
+/// `tmp` += the f32 values of the `N` columns `cols` of `w` (`len` lanes
+/// each), each lane adding them in order (the bits of one column after
+/// another), all read in one sweep over the lanes as the f32 pass 1 reads
+/// them; with `F16C`, its instructions for whole vectors of 8.
 #[inline(always)]
-fn add_widened<const F16C: bool>(tmp: &mut [f32], h: &[u16]) {
-    let n = h.len().min(tmp.len());
-    let whole = if F16C { whole_vectors(n) } else { 0 };
-    #[cfg(target_arch = "x86_64")]
-    for k in (0..whole).step_by(8) {
-        use std::arch::x86_64::{
-            __m128i, _mm_loadu_si128, _mm256_add_ps, _mm256_cvtph_ps, _mm256_loadu_ps,
-            _mm256_storeu_ps,
-        };
-        // SAFETY: as in `widen`.
-        unsafe {
-            let t = tmp.as_mut_ptr().add(k);
-            let v = _mm256_cvtph_ps(_mm_loadu_si128(h.as_ptr().add(k).cast::<__m128i>()));
-            _mm256_storeu_ps(t, _mm256_add_ps(_mm256_loadu_ps(t), v));
-        }
-    }
-    for (t, &v) in tmp[whole..n].iter_mut().zip(&h[whole..n]) {
-        *t += f16_to_f32(v);
-    }
-}
-
-/// `tmp` += the [`STREAMS`] columns of `group`, each lane adding them in
-/// order (the bits of one column after another), all read in one sweep over
-/// the lanes as the f32 pass 1 reads them.
-#[inline(always)]
-fn add_group_widened<const F16C: bool>(w: &[u16], len: usize, group: &[u32], tmp: &mut [f32]) {
-    let cols: [&[u16]; STREAMS] = std::array::from_fn(|k| &w[group[k] as usize * len..][..len]);
+fn add_widened<const F16C: bool, const N: usize>(
+    w: &[u16],
+    len: usize,
+    cols: [u32; N],
+    tmp: &mut [f32],
+) {
+    let cols: [&[u16]; N] = cols.map(|j| &w[j as usize * len..][..len]);
     let n = len.min(tmp.len());
     let whole = if F16C { whole_vectors(n) } else { 0 };
     #[cfg(target_arch = "x86_64")]
@@ -219,10 +201,11 @@ fn sum_columns_impl<const F16C: bool>(
         tmp.iter_mut().for_each(|t| *t = 0.0);
         let mut streams = chunk.chunks_exact(STREAMS);
         for group in streams.by_ref() {
-            add_group_widened::<F16C>(w, len, group, tmp);
+            let group: [u32; STREAMS] = std::array::from_fn(|k| group[k]);
+            add_widened::<F16C, STREAMS>(w, len, group, tmp);
         }
         for &j in streams.remainder() {
-            add_widened::<F16C>(tmp, &w[j as usize * len..][..len]);
+            add_widened::<F16C, 1>(w, len, [j], tmp);
         }
         for (a, &t) in acc.iter_mut().zip(tmp.iter()) {
             *a += f64::from(t);
@@ -381,7 +364,7 @@ mod tests {
         narrow::<true>(&wide, &mut back);
         assert_eq!(back, h);
         let mut tmp = vec![1.5f32; h.len()];
-        add_widened::<true>(&mut tmp, &h);
+        add_widened::<true, 1>(&h, h.len(), [0], &mut tmp);
         for (&h, &t) in h.iter().zip(&tmp) {
             assert_eq!(
                 t.to_bits(),

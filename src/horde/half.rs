@@ -199,12 +199,11 @@ fn sum_columns_impl<const F16C: bool>(
     acc.iter_mut().for_each(|a| *a = 0.0);
     for chunk in x.chunks(CHUNK) {
         tmp.iter_mut().for_each(|t| *t = 0.0);
-        let mut streams = chunk.chunks_exact(STREAMS);
-        for group in streams.by_ref() {
-            let group: [u32; STREAMS] = std::array::from_fn(|k| group[k]);
+        let (groups, rest) = chunk.as_chunks::<STREAMS>();
+        for &group in groups {
             add_widened::<F16C, STREAMS>(w, len, group, tmp);
         }
-        for &j in streams.remainder() {
+        for &j in rest {
             add_widened::<F16C, 1>(w, len, [j], tmp);
         }
         for (a, &t) in acc.iter_mut().zip(tmp.iter()) {

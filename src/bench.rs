@@ -50,6 +50,10 @@ pub struct BenchOptions {
     /// Also times the same stream learned as a recording
     /// ([`Horde::step_recorded`]), in blocks between the others.
     pub recorded: bool,
+    /// Steps an exact f32 twin beside an approximate horde (a truncating
+    /// method or a 16-bit store), untimed, for its error; off in the sweep,
+    /// whose largest points would not fit beside one.
+    pub twin: bool,
 }
 
 impl Default for BenchOptions {
@@ -65,6 +69,7 @@ impl Default for BenchOptions {
             store: WeightStore::F32,
             one_thread_too: false,
             recorded: false,
+            twin: true,
         }
     }
 }
@@ -249,7 +254,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     )?;
     let truncates = matches!(opts.method, TraceMethod::Direct { threshold } if threshold > 0.0);
     let approximate = truncates || opts.store != WeightStore::F32;
-    let mut exact = if approximate {
+    let mut exact = if approximate && opts.twin {
         Some(nexting_horde(
             opts.demons,
             opts.seed,
@@ -299,11 +304,15 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         8
     };
     let mut step = 0;
-    let mut timed = |horde: &mut Horde, times: &mut Vec<f64>, o: &[f64]| -> Result<()> {
+    let mut timed = |horde: &mut Horde,
+                     exact: &mut Option<Horde>,
+                     times: &mut Vec<f64>,
+                     o: &[f64]|
+     -> Result<()> {
         let t = Instant::now();
         horde.step(o, false)?;
         times.push(t.elapsed().as_secs_f64());
-        if let Some(e) = &mut exact {
+        if let Some(e) = exact {
             e.step(o, false)?;
             for (&v, &x) in horde.predictions().iter().zip(e.predictions()) {
                 max_abs = max_abs.max((v - x).abs());
@@ -319,38 +328,47 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         step += 1;
         Ok(())
     };
-    // A recording's chunks: each timed whole, its time shared by its steps.
-    let chunk = |horde: &mut Horde, times: &mut Vec<f64>, s: &mut workload::Sensors| {
+    // A recording's chunks: each timed whole, its time shared by its steps;
+    // the twin steps them too (untimed), to stay on the same stream.
+    let chunk = |horde: &mut Horde,
+                 exact: &mut Option<Horde>,
+                 times: &mut Vec<f64>,
+                 s: &mut workload::Sensors| {
         let o: Vec<Vec<f64>> = (0..CHUNK_STEPS).map(|_| s.step().to_vec()).collect();
         let t = Instant::now();
         horde.step_recorded(&o, |_, _| {})?;
         times.push(t.elapsed().as_secs_f64() / CHUNK_STEPS as f64);
+        if let Some(e) = exact {
+            for o in &o {
+                e.step(o, false)?;
+            }
+        }
         Result::Ok(())
     };
     let (mut times, mut times_one) = (Vec::new(), Vec::new());
     let (mut floors, mut floors_one) = (Vec::new(), Vec::new());
     let (mut chunks, mut chunks_one) = (Vec::new(), Vec::new());
-    let recorded = opts.recorded && !approximate;
+    let recorded = opts.recorded;
     while times.len() < opts.steps {
         let b = block.min(opts.steps - times.len());
         for _ in 0..b {
-            timed(&mut horde, &mut times, sensors.step())?;
+            timed(&mut horde, &mut exact, &mut times, sensors.step())?;
         }
         floors.extend((0..b).map(|_| floor.pass(true)));
         let c = b.div_ceil(CHUNK_STEPS);
         if recorded {
             for _ in 0..c {
-                chunk(&mut horde, &mut chunks, &mut sensors)?;
+                chunk(&mut horde, &mut exact, &mut chunks, &mut sensors)?;
             }
         }
         if opts.one_thread_too {
             horde.set_single_threaded(true);
             for _ in 0..b {
-                timed(&mut horde, &mut times_one, sensors.step())?;
+                timed(&mut horde, &mut exact, &mut times_one, sensors.step())?;
             }
             if recorded {
                 for _ in 0..c {
-                    chunk(&mut horde, &mut chunks_one, &mut sensors)?;
+                    chunk(&mut horde, &mut exact, &mut chunks_one, &mut sensors)?;
                 }
             }
             horde.set_single_threaded(false);
@@ -407,7 +425,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     drop(horde);
     drop(exact);
     let samples = (step * opts.demons) as f64;
-    let error_vs_exact = approximate.then(|| {
+    let error_vs_exact = (approximate && opts.twin).then(|| {
         let (rms, exact_rms) = ((sq / samples).sqrt(), (exact_sq / samples).sqrt());
         ErrorVsExact {
             max_abs,
@@ -782,6 +800,8 @@ pub struct StepGoals {
 /// per-step cost and the goals.
 #[derive(Clone, Debug, Serialize)]
 pub struct Sweep {
+    /// The values the weights were held as.
+    pub store: WeightStore,
     /// One row per demon count that fits.
     pub rows: Vec<SweepRow>,
     /// The counts that did not.
@@ -799,7 +819,8 @@ pub const SWEEP_DEMONS: [usize; 5] = [1_000, 10_000, 100_000, 400_000, 1_000_000
 /// The bench over 1,000 to 1,000,000 demons (those whose weights fit), each
 /// horde's step on all threads and on one interleaved block by block.
 pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
-    let per_demon = (crate::features::FeatureMap::len(&workload::tile_coder()) * 4) as u64;
+    let per_demon = (crate::features::FeatureMap::len(&workload::tile_coder())
+        * bytes_per_weight(opts.store)) as u64;
     let avail = crate::system::available_memory().unwrap_or(u64::MAX);
     let mut rows = Vec::new();
     let mut skipped = Vec::new();
@@ -823,6 +844,7 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
             baseline_steps: 0,
             one_thread_too: true,
             recorded: true,
+            twin: false,
             ..opts.clone()
         })?;
         let one = all.one_thread.clone().expect("timed on one thread too");
@@ -847,6 +869,7 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
         warmup: opts.warmup,
         threads: 1,
         baseline_steps: 0,
+        twin: false,
         ..opts.clone()
     })?;
     let step = goals_of(&rows, |r| {
@@ -879,6 +902,7 @@ pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
         }),
     };
     Ok(Sweep {
+        store: opts.store,
         rows,
         skipped,
         fixed_step_us: fixed.median_step_us,
@@ -913,7 +937,8 @@ fn goals_of(rows: &[SweepRow], figures: impl Fn(&SweepRow) -> [f64; 4]) -> StepG
 
 /// The sweep as a readable table.
 pub fn sweep_table(sweep: &Sweep) -> String {
-    let mut s = format!(
+    let mut s = format!("weights held as {}\n", sweep.store.name());
+    s.push_str(&format!(
         "{:>9} {:>11} {:>11} {:>12} {:>8} {:>8} {:>10} {:>9} {:>9}\n",
         "demons",
         "steps/s",
@@ -924,7 +949,7 @@ pub fn sweep_table(sweep: &Sweep) -> String {
         "peak/w",
         "speedup",
         "floor sp"
-    );
+    ));
     for r in &sweep.rows {
         s.push_str(&format!(
             "{:>9} {:>11.1} {:>11.1} {:>12.3e} {:>8.2} {:>8.2} {:>10.2} {:>9.2} {:>9.2}\n",
@@ -980,4 +1005,37 @@ pub fn sweep_table(sweep: &Sweep) -> String {
         r.bound_ratio_max, r.bound_ratio_max_one_thread, r.updates_spread, r.speedup_min
     ));
     s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn f16_bench(twin: bool) -> BenchReport {
+        run(&BenchOptions {
+            demons: 300,
+            steps: 96,
+            warmup: 8,
+            threads: 2,
+            baseline_steps: 0,
+            store: WeightStore::F16,
+            one_thread_too: true,
+            recorded: true,
+            twin,
+            ..BenchOptions::default()
+        })
+        .unwrap()
+    }
+
+    #[test]
+    fn a_16_bit_store_is_timed_as_a_recording_with_its_twin_on_the_same_stream() {
+        let r = f16_bench(true);
+        assert!(r.recorded.is_some());
+        let e = r.error_vs_exact.expect("measured against the twin");
+        // A twin that missed the recorded chunks' observations would predict
+        // another stream: errors of the predictions' own size.
+        assert!(e.exact_rms > 0.1 && e.relative_rms < 0.01, "{e:?}");
+        let r = f16_bench(false);
+        assert!(r.recorded.is_some() && r.error_vs_exact.is_none());
+    }
 }

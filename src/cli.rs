@@ -394,7 +394,8 @@ pub struct BenchArgs {
     /// One JSON line instead of a table.
     #[arg(long)]
     pub json: bool,
-    /// A table over 1,000, 10,000, 100,000 and 400,000 demons (or the largest that fits).
+    /// A table over 1,000 to 1,000,000 demons (those whose weights fit; with
+    /// --store, held so, without the f32 twin).
     #[arg(long)]
     pub sweep: bool,
     /// Also time the same horde's step kept on one thread, in blocks between
@@ -550,7 +551,11 @@ pub fn validate(command: &Command) -> Result<()> {
                     format!("'{}' is not a weight store (f32, bf16 or f16)", a.store),
                 ));
             }
-            fits("--demons", nexting_features(), a.demons, 1)
+            // A 16-bit store's weights, and an approximate horde's f32 twin
+            // (the sweep sizes its own points).
+            let store = if a.store == "f16" { 2 } else { 4 };
+            let twin = if a.store != "f32" || a.threshold > 0.0 { 4 } else { 0 };
+            fits("--demons", nexting_features(), a.demons, store + twin)
         }
         Command::Stop(a) | Command::Impact(a) => {
             a.schedules()?;
@@ -561,7 +566,7 @@ pub fn validate(command: &Command) -> Result<()> {
                 }
             }
             at_least_one("--threads", a.threads as u64)?;
-            fits("--demons", preset.tile_coder().len(), a.demons, 1)
+            fits("--demons", preset.tile_coder().len(), a.demons, 4)
         }
         Command::Reproduce(a) => {
             if a.out.as_os_str().is_empty() {
@@ -634,7 +639,7 @@ pub fn validate(command: &Command) -> Result<()> {
                 }
                 None => {}
             }
-            fits("--demons", preset.tile_coder().len(), demons, 1)
+            fits("--demons", preset.tile_coder().len(), demons, 4)
         }
         Command::Evaluate(a) => {
             let preset = preset_arg("--demons-file", Some(&a.demons_file))?;
@@ -668,7 +673,7 @@ pub fn validate(command: &Command) -> Result<()> {
                 writable_place("--checkpoint", p)?;
             }
             // The running horde and its twin.
-            fits("--demons", nexting_features(), a.demons, 2)
+            fits("--demons", nexting_features(), a.demons, 8)
         }
     }
 }
@@ -727,12 +732,12 @@ fn writable_place(flag: &str, path: &Path) -> Result<()> {
     }
 }
 
-/// Checks `copies` hordes of `demons` demons over `features` features fit in
-/// 80% of the memory this machine has available (f32 weights).
-fn fits(flag: &str, features: usize, demons: usize, copies: u64) -> Result<()> {
+/// Checks weights of `per_weight` bytes for each of `demons` demons and
+/// `features` features fit in 80% of the memory this machine has available.
+fn fits(flag: &str, features: usize, demons: usize, per_weight: u64) -> Result<()> {
     let need = (features as u64)
         .checked_mul(demons as u64)
-        .and_then(|w| w.checked_mul(4 * copies));
+        .and_then(|w| w.checked_mul(per_weight));
     crate::system::weights_fit(need)
         .map_err(|why| argument(flag, format!("{demons} demons need {why}")))
 }

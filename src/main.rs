@@ -154,6 +154,7 @@ fn run(command: Command) -> horde::Result<()> {
                 store: horde::horde::WeightStore::parse(&a.store)?,
                 one_thread_too: a.one_thread_too,
                 recorded: a.recorded,
+                twin: true,
             };
             if a.sweep {
                 let sweep = bench::sweep(&opts)?;

@@ -217,23 +217,12 @@ impl HordeBuilder {
         }
     }
 
-    /// Checks the batched demons' f32 weights (twice for GTD(lambda)'s
-    /// secondary weights) fit in memory, before anything is allocated.
+    /// Checks the batched demons' weights fit in memory, before anything is
+    /// allocated: 4 bytes each (2 in the f16 store), and GTD(lambda)'s f32
+    /// secondary weights beside its f32 primary ones.
     fn check_memory(&self) -> Result<()> {
-        let n = self.features.len() as u64;
-        let columns: u64 = self
-            .specs
-            .iter()
-            .map(|s| {
-                if s.answer.learner == Learner::Gtd {
-                    2
-                } else {
-                    1
-                }
-            })
-            .sum();
-        let need = n.checked_mul(columns).and_then(|w| w.checked_mul(4));
-        crate::system::weights_fit(need).map_err(|why| {
+        let n = self.features.len();
+        crate::system::weights_fit(self.weight_bytes()).map_err(|why| {
             Error::invalid(
                 "horde",
                 format!(
@@ -242,6 +231,17 @@ impl HordeBuilder {
                 ),
             )
         })
+    }
+
+    /// The batched demons' weights' bytes (None past u64).
+    fn weight_bytes(&self) -> Option<u64> {
+        let per_weight = if self.store == WeightStore::F16 { 2 } else { 4 };
+        let bytes: u64 = self
+            .specs
+            .iter()
+            .map(|s| if s.answer.learner == Learner::Gtd { 8 } else { per_weight })
+            .sum();
+        (self.features.len() as u64).checked_mul(bytes)
     }
 }
 
@@ -433,6 +433,28 @@ fn monitor(
 #[cfg(test)]
 mod tests {
     use super::{balanced, block_len};
+    use crate::horde::{Horde, WeightStore};
+    use crate::learn::{Answer, Learner, StepSize};
+
+    #[test]
+    fn the_memory_check_counts_what_each_store_holds() {
+        let bytes = |store, gtd: bool| {
+            let mut b = Horde::builder(crate::workload::tile_coder()).weight_store(store);
+            for mut spec in crate::workload::demons(12, 1) {
+                if gtd {
+                    spec.answer = Answer::gtd(0.9, StepSize::PerActive(0.1), StepSize::PerActive(0.01));
+                    assert_eq!(spec.answer.learner, Learner::Gtd);
+                }
+                b.add(spec).unwrap();
+            }
+            b.weight_bytes().unwrap()
+        };
+        let weights = 12 * 5_929;
+        assert_eq!(bytes(WeightStore::F32, false), 4 * weights);
+        assert_eq!(bytes(WeightStore::F16, false), 2 * weights);
+        // GTD groups stay f32, and hold a second vector.
+        assert_eq!(bytes(WeightStore::F16, true), 8 * weights);
+    }
 
     #[test]
     fn blocks_keep_their_active_columns_in_cache_and_fill_their_huge_pages() {

@@ -43,6 +43,15 @@ impl WeightStore {
             )),
         }
     }
+
+    /// `f32`, `bf16` or `f16`, as [`WeightStore::parse`] reads it.
+    pub fn name(self) -> &'static str {
+        match self {
+            WeightStore::F32 => "f32",
+            WeightStore::Bf16 => "bf16",
+            WeightStore::F16 => "f16",
+        }
+    }
 }
 
 /// A block's stochastic rounding to its store: the seed, the step and the

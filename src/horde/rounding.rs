@@ -87,10 +87,10 @@ const F16_MIN_NORMAL: f32 = 6.103_515_6e-5;
 /// The f16 spacing below the normal range, 2^-24.
 const F16_TINY: f32 = 5.960_464_5e-8;
 
-/// `x` rounded to an f16 value the same way: 13 low bits dropped in the
-/// normal range; below it a multiple of 2^-24 (|x| / 2^-24 plus a uniform
-/// u in [0, 1) of 16 bits, rounded down); infinite beyond 65,504. An f16 value is
-/// returned unchanged. Branch-free, so that a column's loop vectorises.
+/// `x` rounded to an f16 value the same way: 13 low bits dropped after
+/// adding 13 random bits to them, in the normal range and (shifted there)
+/// below it; infinite beyond 65,504. An f16 value is returned unchanged.
+/// Branch-free, so that a column's loop vectorises.
 #[inline(always)]
 pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
     let y = f16_stochastic_magnitude(x, random);
@@ -103,22 +103,19 @@ pub(crate) fn f16_stochastic(x: f32, random: u32) -> f32 {
 /// every value it stores needs.
 #[inline(always)]
 pub(crate) fn f16_stochastic_magnitude(x: f32, random: u32) -> f32 {
+    // Below the normal range the f16 spacing is 2^-24, f32's in [2^-14,
+    // 2^-13): |x| moved there by adding 2^-14 (kept to 2^-37, 2^-13 of a
+    // spacing) rounds as a normal value does, and moves back exactly. NaN
+    // takes the normal path as the quiet NaN (whose pattern the random bits
+    // cannot carry out of NaN's) and stays NaN (never storable).
     let a = x.abs();
-    let normal = f32::from_bits(a.to_bits().wrapping_add(random & 0x1FFF) & !0x1FFF);
-    // Below the normal range in fixed point: |x| in units of 2^-24 with 16
-    // bits of fraction (exact to 2^-16 of a unit), plus 16 random bits, the
-    // fraction dropped. In 32-bit integers and signed conversions, which
-    // have vector instructions.
-    let fixed = below_normal_fixed(a, 1u64 << 40);
-    let units = (fixed + (random & 0xFFFF) as i32) >> 16;
-    let tiny = units as f32 * F16_TINY;
-    // NaN takes the normal path, and stays NaN (never storable).
-    if a < F16_MIN_NORMAL { tiny } else { normal }
+    let shift = if a < F16_MIN_NORMAL { F16_MIN_NORMAL } else { 0.0 };
+    let b = (a + shift).to_bits().min(0x7FC0_0000);
+    f32::from_bits(b.wrapping_add(random & 0x1FFF) & !0x1FFF) - shift
 }
 
-/// `x` rounded to the nearest f16 value (ties away from zero in the normal
-/// range): the rounding of writes that are not a step's (a frozen demon's
-/// weights, a checkpoint's).
+/// `x` rounded to the nearest f16 value (ties away from zero): the rounding
+/// of writes that are not a step's (a frozen demon's weights, a checkpoint's).
 pub(crate) fn f16_nearest(x: f32) -> f32 {
     f16_stochastic(x, 0x8000_1000)
 }
@@ -317,12 +314,45 @@ mod tests {
                 assert_eq!(f16_stochastic(x, splitmix(k) as u32), x, "{h:#x}");
             }
         }
-        for k in 0..1000u64 {
-            let y = f16_stochastic(f32::NAN, splitmix(k) as u32);
-            assert!(y.is_nan() && !f16_storable(y), "NaN rounded to {y}");
+        for nan in [0x7FC0_0000u32, 0x7FFF_FFFF, 0xFFFF_FFFF, 0x7F80_0001] {
+            for k in 0..1000u64 {
+                let y = f16_stochastic(f32::from_bits(nan), splitmix(k) as u32);
+                assert!(y.is_nan() && !f16_storable(y), "NaN {nan:#x} rounded to {y}");
+            }
         }
         assert_eq!(f16_stochastic(70_000.0, 0), f32::INFINITY);
         assert_eq!(f16_stochastic(-70_000.0, 0), f32::NEG_INFINITY);
+    }
+
+    /// The f16 value nearest `x` (ties away from zero), on the f16 grid in
+    /// f64, below the normal range of |x| first kept to 2^-37 (ties to even),
+    /// as adding 2^-14 in f32 keeps it.
+    fn f16_nearest_by_grid(x: f32) -> f32 {
+        let a = f64::from(x.abs());
+        let fine = 2f64.powi(-37);
+        let a = if a < 2f64.powi(-14) { (a / fine).round_ties_even() * fine } else { a };
+        let e = a.log2().floor().max(-14.0);
+        let q = 2f64.powi(e as i32 - 10);
+        let y = ((a / q) + 0.5).floor() * q;
+        (y as f32).copysign(x)
+    }
+
+    #[test]
+    fn f16_nearest_rounds_to_the_nearest_grid_value_in_both_ranges() {
+        // Values around every f16 spacing below the normal range and across
+        // the normal range's binades, off the grid by fractions of a spacing.
+        let mut rng = 0x1234_5678u64;
+        for _ in 0..200_000 {
+            rng = splitmix(rng);
+            let e = (rng % 30) as i32 - 26;
+            let x = f64::from_bits(rng >> 12 | 0x3FF0_0000_0000_0000) * 2f64.powi(e);
+            let x = if rng & 1 == 1 { -x } else { x } as f32;
+            let want = f16_nearest_by_grid(x);
+            assert_eq!(f16_nearest(x), want, "{x:e}");
+        }
+        // Halfway below the normal range: 0.5 * 2^-24 rounds away from zero.
+        assert_eq!(f16_nearest(0.5 * F16_TINY), F16_TINY);
+        assert_eq!(f16_nearest(0.49 * F16_TINY), 0.0);
     }
 
     #[test]

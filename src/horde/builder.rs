@@ -117,9 +117,10 @@ impl HordeBuilder {
             return Err(Error::invalid("feature map: column_order", why));
         }
         let (n, max_active) = (stream.map.len(), stream.map.max_active().max(1));
-        let block_len = self
-            .block_demons
-            .unwrap_or_else(|| block_len(n, max_active));
+        // Demons per block, for a group's weights of `bytes` each.
+        let block_demons = self.block_demons;
+        let most_per_block =
+            move |bytes: usize| block_demons.unwrap_or_else(|| block_len(n, max_active, bytes));
         let mut slots = vec![Slot::Custom(0); self.count];
         let mut names = vec![String::new(); self.count];
         let custom_ids: Vec<usize> = self.custom.iter().map(|(id, _)| *id).collect();
@@ -130,7 +131,7 @@ impl HordeBuilder {
             self.method,
             self.store,
             n,
-            block_len,
+            most_per_block,
             &mut slots,
             &mut names,
         );
@@ -239,7 +240,13 @@ impl HordeBuilder {
         let bytes: u64 = self
             .specs
             .iter()
-            .map(|s| if s.answer.learner == Learner::Gtd { 8 } else { per_weight })
+            .map(|s| {
+                if s.answer.learner == Learner::Gtd {
+                    8
+                } else {
+                    per_weight
+                }
+            })
             .sum();
         (self.features.len() as u64).checked_mul(bytes)
     }
@@ -270,30 +277,36 @@ impl Horde {
     }
 }
 
-/// Demons per block for `features` columns with at most `max_active` active:
-/// pass 1 reads a block's active columns and pass 2 writes them again, so
-/// they (max_active * len * 4 bytes) are kept within about 2 MiB, which the
-/// last-level cache holds between the two passes, while each column's run
-/// (4 * len bytes) is long enough for the memory system to stream it; a
-/// block of a megabyte or more is then sized to fill whole 2 MiB pages (see
-/// [`Columns`](super::Columns)), a multiple of 16 demons. Blocks of active
-/// columns within 512 KiB (a core's L2) took 6 to 22% longer per step on
-/// nexting from 6,156 to 400,000 demons on a Zen 3 EPYC: short runs stream
-/// worse than L3 serves pass 2.
-pub(crate) fn block_len(features: usize, max_active: usize) -> usize {
-    let len = ((2 << 20) / (4 * max_active.max(1))).clamp(16, 4096);
-    let bytes = |len: usize| 4 * features * len;
-    if bytes(len) < 1 << 20 {
+/// Demons per block for `features` columns of weights of `bytes` each, with
+/// at most `max_active` active: pass 1 reads a block's active columns and
+/// pass 2 writes them again, so they (max_active * len * bytes) are kept
+/// within about 2 MiB, which the last-level cache holds between the two
+/// passes, while each column's run (bytes * len) is long enough for the
+/// memory system to stream it; a block of a megabyte or more is then sized
+/// to fill whole 2 MiB pages (see [`Columns`](super::Columns)), a multiple
+/// of 16 demons. Blocks of active columns within 512 KiB (a core's L2) took
+/// 6 to 22% longer per step on nexting from 6,156 to 400,000 demons on a
+/// Zen 3 EPYC: short runs stream worse than L3 serves pass 2. The f16 store
+/// so takes blocks of twice the demons: from 10,000 to 400,000 nexting
+/// demons its step took 3 to 11% less than in blocks of the f32 store's
+/// length (the two interleaved in one process, on one thread and on two).
+pub(crate) fn block_len(features: usize, max_active: usize, bytes: usize) -> usize {
+    // Column runs of at most 16 KiB.
+    let most = (16 << 10) / bytes;
+    let len = ((2 << 20) / (bytes * max_active.max(1))).clamp(16, most);
+    let size = |len: usize| bytes * features * len;
+    if size(len) < 1 << 20 {
         return (len / 16 * 16).max(16);
     }
-    let per_page = (2 << 20) as f64 / bytes(1) as f64;
+    let per_page = (2 << 20) as f64 / size(1) as f64;
     let pages = (len as f64 / per_page).round().max(1.0);
-    (((pages * per_page) as usize) / 16 * 16).clamp(16, 4096)
+    (((pages * per_page) as usize) / 16 * 16).clamp(16, most)
 }
 
 /// Sorts `specs` (the demons `ids`, in order) into groups of demons whose
 /// traces are identical, with weights over `features` columns in blocks of
-/// at most `most_per_block` (see [`balanced`]); records each demon's slot and name.
+/// at most `most_per_block` of their bytes per weight (see [`balanced`]);
+/// records each demon's slot and name.
 #[allow(clippy::too_many_arguments)]
 fn group(
     specs: Vec<DemonSpec>,
@@ -301,7 +314,7 @@ fn group(
     method: TraceMethod,
     store: WeightStore,
     features: usize,
-    most_per_block: usize,
+    most_per_block: impl Fn(usize) -> usize,
     slots: &mut [Slot],
     names: &mut [String],
 ) -> Vec<Group> {
@@ -337,7 +350,9 @@ fn group(
         .zip(members)
         .enumerate()
         .map(|(g, (key, m))| {
-            let lens = balanced(m.len(), most_per_block);
+            // GTD groups stay f32 in the f16 store.
+            let half = store == WeightStore::F16 && key.learner != Learner::Gtd;
+            let lens = balanced(m.len(), most_per_block(if half { 2 } else { 4 }));
             let mut at = 0;
             for (block, &len) in lens.iter().enumerate() {
                 for (slot, member) in m[at..at + len].iter().enumerate() {
@@ -442,7 +457,8 @@ mod tests {
             let mut b = Horde::builder(crate::workload::tile_coder()).weight_store(store);
             for mut spec in crate::workload::demons(12, 1) {
                 if gtd {
-                    spec.answer = Answer::gtd(0.9, StepSize::PerActive(0.1), StepSize::PerActive(0.01));
+                    spec.answer =
+                        Answer::gtd(0.9, StepSize::PerActive(0.1), StepSize::PerActive(0.01));
                     assert_eq!(spec.answer.learner, Learner::Gtd);
                 }
                 b.add(spec).unwrap();
@@ -459,24 +475,30 @@ mod tests {
     #[test]
     fn blocks_keep_their_active_columns_in_cache_and_fill_their_huge_pages() {
         const HUGE: usize = 2 << 20;
-        // The arm preset (641 features, 161 active) and nexting (5,929, 457).
-        for (features, active, expected) in [(641, 161, 3_264), (5_929, 457, 1_136)] {
-            let len = block_len(features, active);
+        // The arm preset (641 features, 161 active) and nexting (5,929, 457),
+        // f32 and f16.
+        for (features, active, bytes, expected) in [
+            (641, 161, 4, 3_264),
+            (5_929, 457, 4, 1_136),
+            (5_929, 457, 2, 2_288),
+        ] {
+            let len = block_len(features, active, bytes);
             assert_eq!(len, expected);
             assert_eq!(len % 16, 0);
             // Within 2 MiB but for the rounding to whole pages.
-            let active_bytes = (4 * active * len) as f64;
+            let active_bytes = (bytes * active * len) as f64;
             assert!(
                 active_bytes <= 1.05 * (2 << 20) as f64,
                 "active columns past the cache"
             );
-            let bytes = 4 * features * len;
-            let pages = bytes.div_ceil(HUGE) * HUGE;
-            assert!(bytes as f64 >= 0.95 * pages as f64, "{bytes} of {pages}");
+            let size = bytes * features * len;
+            let pages = size.div_ceil(HUGE) * HUGE;
+            assert!(size as f64 >= 0.95 * pages as f64, "{size} of {pages}");
         }
-        // Small blocks keep the cache rule alone.
-        assert_eq!(block_len(100, 10), 4096);
-        assert_eq!(block_len(10, 100_000), 16);
+        // Small blocks keep the cache rule alone, in runs of at most 16 KiB.
+        assert_eq!(block_len(100, 10, 4), 4096);
+        assert_eq!(block_len(100, 10, 2), 8192);
+        assert_eq!(block_len(10, 100_000, 4), 16);
     }
 
     #[test]

@@ -554,7 +554,11 @@ pub fn validate(command: &Command) -> Result<()> {
             // A 16-bit store's weights, and an approximate horde's f32 twin
             // (the sweep sizes its own points).
             let store = if a.store == "f16" { 2 } else { 4 };
-            let twin = if a.store != "f32" || a.threshold > 0.0 { 4 } else { 0 };
+            let twin = if a.store != "f32" || a.threshold > 0.0 {
+                4
+            } else {
+                0
+            };
             fits("--demons", nexting_features(), a.demons, store + twin)
         }
         Command::Stop(a) | Command::Impact(a) => {

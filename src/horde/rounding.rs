@@ -109,7 +109,11 @@ pub(crate) fn f16_stochastic_magnitude(x: f32, random: u32) -> f32 {
     // takes the normal path as the quiet NaN (whose pattern the random bits
     // cannot carry out of NaN's) and stays NaN (never storable).
     let a = x.abs();
-    let shift = if a < F16_MIN_NORMAL { F16_MIN_NORMAL } else { 0.0 };
+    let shift = if a < F16_MIN_NORMAL {
+        F16_MIN_NORMAL
+    } else {
+        0.0
+    };
     let b = (a + shift).to_bits().min(0x7FC0_0000);
     f32::from_bits(b.wrapping_add(random & 0x1FFF) & !0x1FFF) - shift
 }
@@ -317,7 +321,10 @@ mod tests {
         for nan in [0x7FC0_0000u32, 0x7FFF_FFFF, 0xFFFF_FFFF, 0x7F80_0001] {
             for k in 0..1000u64 {
                 let y = f16_stochastic(f32::from_bits(nan), splitmix(k) as u32);
-                assert!(y.is_nan() && !f16_storable(y), "NaN {nan:#x} rounded to {y}");
+                assert!(
+                    y.is_nan() && !f16_storable(y),
+                    "NaN {nan:#x} rounded to {y}"
+                );
             }
         }
         assert_eq!(f16_stochastic(70_000.0, 0), f32::INFINITY);
@@ -330,7 +337,11 @@ mod tests {
     fn f16_nearest_by_grid(x: f32) -> f32 {
         let a = f64::from(x.abs());
         let fine = 2f64.powi(-37);
-        let a = if a < 2f64.powi(-14) { (a / fine).round_ties_even() * fine } else { a };
+        let a = if a < 2f64.powi(-14) {
+            (a / fine).round_ties_even() * fine
+        } else {
+            a
+        };
         let e = a.log2().floor().max(-14.0);
         let q = 2f64.powi(e as i32 - 10);
         let y = ((a / q) + 0.5).floor() * q;

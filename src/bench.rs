@@ -253,8 +253,8 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         opts.store,
     )?;
     let truncates = matches!(opts.method, TraceMethod::Direct { threshold } if threshold > 0.0);
-    let approximate = truncates || opts.store != WeightStore::F32;
-    let mut exact = if approximate && opts.twin {
+    let twin = opts.twin && (truncates || opts.store != WeightStore::F32);
+    let mut exact = if twin {
         Some(nexting_horde(
             opts.demons,
             opts.seed,
@@ -288,11 +288,11 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let mut nnz = vec![0.0; groups.len()];
     let active = horde.feature_map().max_active();
     let features = horde.features();
-    let weight_bytes = features * opts.demons * bytes_per_weight(opts.store);
+    let weight_bytes = features * opts.demons * opts.store.bytes();
     // The floor: a read-modify-write of as many bytes as a step's active
     // weights, a new stretch of a buffer as large as the weights (up to
     // FLOOR_BUFFER_MAX, far beyond any cache) each time.
-    let touched = bytes_per_weight(opts.store) * active * opts.demons;
+    let touched = opts.store.bytes() * active * opts.demons;
     let mut floor = Floor::new(opts.threads, weight_bytes.min(FLOOR_BUFFER_MAX), touched);
     // Steps and floor passes alternate in blocks of about BLOCK_SECS, so that
     // both meet the machine in the same moments (its speed drifts with the
@@ -425,7 +425,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     drop(horde);
     drop(exact);
     let samples = (step * opts.demons) as f64;
-    let error_vs_exact = (approximate && opts.twin).then(|| {
+    let error_vs_exact = twin.then(|| {
         let (rms, exact_rms) = ((sq / samples).sqrt(), (exact_sq / samples).sqrt());
         ErrorVsExact {
             max_abs,
@@ -491,11 +491,6 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         one_thread,
         recorded,
     })
-}
-
-/// Bytes a weight takes in `store` (bf16 is emulated on f32).
-fn bytes_per_weight(store: WeightStore) -> usize {
-    if store == WeightStore::F16 { 2 } else { 4 }
 }
 
 /// Steps per second of the plain per-demon reference on the same workload.
@@ -819,8 +814,8 @@ pub const SWEEP_DEMONS: [usize; 5] = [1_000, 10_000, 100_000, 400_000, 1_000_000
 /// The bench over 1,000 to 1,000,000 demons (those whose weights fit), each
 /// horde's step on all threads and on one interleaved block by block.
 pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
-    let per_demon = (crate::features::FeatureMap::len(&workload::tile_coder())
-        * bytes_per_weight(opts.store)) as u64;
+    let per_demon =
+        (crate::features::FeatureMap::len(&workload::tile_coder()) * opts.store.bytes()) as u64;
     let avail = crate::system::available_memory().unwrap_or(u64::MAX);
     let mut rows = Vec::new();
     let mut skipped = Vec::new();

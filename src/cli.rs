@@ -17,6 +17,7 @@ use clap::{CommandFactory, FromArgMatches, Parser, Subcommand};
 use crate::data::DemonSelection;
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
+use crate::horde::WeightStore;
 use crate::preset::Preset;
 use crate::schedule::Schedule;
 
@@ -545,21 +546,22 @@ pub fn validate(command: &Command) -> Result<()> {
                     format!("{} must be a finite number of at least 0", a.threshold),
                 ));
             }
-            if !["f32", "bf16", "f16"].contains(&a.store.as_str()) {
-                return Err(argument(
+            let store = WeightStore::parse(&a.store).map_err(|_| {
+                argument(
                     "--store",
                     format!("'{}' is not a weight store (f32, bf16 or f16)", a.store),
-                ));
-            }
+                )
+            })?;
             // A 16-bit store's weights, and an approximate horde's f32 twin
             // (the sweep sizes its own points).
-            let store = if a.store == "f16" { 2 } else { 4 };
-            let twin = if a.store != "f32" || a.threshold > 0.0 {
-                4
-            } else {
-                0
-            };
-            fits("--demons", nexting_features(), a.demons, store + twin)
+            let approximate = store != WeightStore::F32 || a.threshold > 0.0;
+            let twin = if approximate { 4 } else { 0 };
+            fits(
+                "--demons",
+                nexting_features(),
+                a.demons,
+                store.bytes() as u64 + twin,
+            )
         }
         Command::Stop(a) | Command::Impact(a) => {
             a.schedules()?;

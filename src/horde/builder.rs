@@ -236,7 +236,6 @@ impl HordeBuilder {
 
     /// The batched demons' weights' bytes (None past u64).
     fn weight_bytes(&self) -> Option<u64> {
-        let per_weight = if self.store == WeightStore::F16 { 2 } else { 4 };
         let bytes: u64 = self
             .specs
             .iter()
@@ -244,7 +243,7 @@ impl HordeBuilder {
                 if s.answer.learner == Learner::Gtd {
                     8
                 } else {
-                    per_weight
+                    self.store.bytes() as u64
                 }
             })
             .sum();
@@ -351,8 +350,12 @@ fn group(
         .enumerate()
         .map(|(g, (key, m))| {
             // GTD groups stay f32 in the f16 store.
-            let half = store == WeightStore::F16 && key.learner != Learner::Gtd;
-            let lens = balanced(m.len(), most_per_block(if half { 2 } else { 4 }));
+            let bytes = if key.learner == Learner::Gtd {
+                4
+            } else {
+                store.bytes()
+            };
+            let lens = balanced(m.len(), most_per_block(bytes));
             let mut at = 0;
             for (block, &len) in lens.iter().enumerate() {
                 for (slot, member) in m[at..at + len].iter().enumerate() {

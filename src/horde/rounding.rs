@@ -44,6 +44,11 @@ impl WeightStore {
         }
     }
 
+    /// Bytes a weight takes (bf16 exists only emulated, on f32).
+    pub fn bytes(self) -> usize {
+        if self == WeightStore::F16 { 2 } else { 4 }
+    }
+
     /// `f32`, `bf16` or `f16`, as [`WeightStore::parse`] reads it.
     pub fn name(self) -> &'static str {
         match self {

@@ -129,17 +129,6 @@ pub(crate) fn f16_nearest(x: f32) -> f32 {
     f16_stochastic(x, 0x8000_1000)
 }
 
-/// `a` (at least 0) times `scale`, as an integer, for `a` below the normal f16
-/// range (larger `a` gives the value at 2^-14): a conversion without
-/// saturation checks, so that it vectorises.
-#[inline(always)]
-fn below_normal_fixed(a: f32, scale: u64) -> i32 {
-    let v = a.min(F16_MIN_NORMAL) * scale as f32;
-    // SAFETY: 0 <= v <= 2^-14 * 2^40 = 2^26 (min() of a NaN is the bound), an
-    // integer-representable finite value.
-    unsafe { v.to_int_unchecked::<i32>() }
-}
-
 /// The f32 value of f16 bits `h` (finite patterns only; exact).
 #[inline(always)]
 pub(crate) fn f16_to_f32(h: u16) -> f32 {
@@ -158,7 +147,12 @@ pub(crate) fn f32_to_f16(x: f32) -> u16 {
     let b = x.to_bits();
     let a = b & 0x7FFF_FFFF;
     let normal = a.wrapping_sub(112 << 23) >> 13;
-    let below = below_normal_fixed(f32::from_bits(a), 1 << 24) as u32;
+    // In units of 2^-24 below the normal range (exact: x is an f16 value), as
+    // a conversion without saturation checks, so that it vectorises.
+    let units = f32::from_bits(a).min(F16_MIN_NORMAL) * (1 << 24) as f32;
+    // SAFETY: 0 <= units <= 2^10 (min() of a NaN is the bound), an
+    // integer-representable finite value.
+    let below = unsafe { units.to_int_unchecked::<i32>() } as u32;
     let h = if f32::from_bits(a) >= F16_MIN_NORMAL {
         normal
     } else {

@@ -348,7 +348,6 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let (mut times, mut times_one) = (Vec::new(), Vec::new());
     let (mut floors, mut floors_one) = (Vec::new(), Vec::new());
     let (mut chunks, mut chunks_one) = (Vec::new(), Vec::new());
-    let recorded = opts.recorded;
     while times.len() < opts.steps {
         let b = block.min(opts.steps - times.len());
         for _ in 0..b {
@@ -356,7 +355,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
         }
         floors.extend((0..b).map(|_| floor.pass(true)));
         let c = b.div_ceil(CHUNK_STEPS);
-        if recorded {
+        if opts.recorded {
             for _ in 0..c {
                 chunk(&mut horde, &mut exact, &mut chunks, &mut sensors)?;
             }
@@ -366,7 +365,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
             for _ in 0..b {
                 timed(&mut horde, &mut exact, &mut times_one, sensors.step())?;
             }
-            if recorded {
+            if opts.recorded {
                 for _ in 0..c {
                     chunk(&mut horde, &mut exact, &mut chunks_one, &mut sensors)?;
                 }
@@ -437,7 +436,7 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
 
     let bandwidth = min_bytes / floor_median / 1e9;
     let bound_ratio = median / floor_median;
-    let recorded = recorded.then(|| {
+    let recorded = opts.recorded.then(|| {
         let one = if opts.one_thread_too {
             let floor = crate::stats::median(floors_one.iter().copied());
             let step = crate::stats::median(chunks_one.iter().copied());

@@ -119,21 +119,27 @@ fn against_reference(learner: Learner, method: TraceMethod) -> f64 {
     worst
 }
 
-/// Every prediction's bits over 200 steps of a horde large enough to run
-/// in parallel (1,152 demons over the nexting features, blocks of 64).
+/// Every prediction's bits over 200 steps of a horde just large enough to
+/// run in parallel (576 demons over the nexting features' 457 active, 263k
+/// updates a step; 24 groups of 24 demons, one block each).
 fn parallel_bits(learner: Learner, method: TraceMethod, threads: usize) -> Vec<u64> {
     use horde::workload::{Sensors, tile_coder};
     let mut b = Horde::builder(tile_coder())
         .threads(threads)
         .trace_method(method)
         .block_demons(64);
-    for copy in 0..48 {
+    for copy in 0..24 {
         for (k, mut s) in demons(learner).into_iter().enumerate() {
             s.question.cumulant = Cumulant::Sensor((copy * 24 + k) % 57);
             b.add(s).unwrap();
         }
     }
     let mut horde = b.build().unwrap();
+    assert_eq!(
+        horde.threads_in_step(),
+        threads,
+        "the horde must step on {threads} threads"
+    );
     let mut sensors = Sensors::new(3);
     horde.start(sensors.values()).unwrap();
     let mut bits = Vec::new();

@@ -132,8 +132,11 @@ pub struct BenchReport {
     /// per-demon work, pass 2, other demons and monitors).
     pub phases: PhaseMeans,
     /// Median step less the timed pass's step divided by the threads the step
-    /// runs on: the cost of handing the blocks to the threads (negative when
-    /// the parallel step beats ideal scaling of the timed one, which reads clocks).
+    /// runs on: on several threads mostly the cost of handing the blocks to
+    /// them (negative when the parallel step beats ideal scaling of the timed
+    /// one, which reads clocks); on one thread, where nothing is dispatched,
+    /// only the difference of the two measurements (the timed steps alternate
+    /// with the floor's passes, the timed pass runs on its own), of either sign.
     pub dispatch_us: f64,
     /// Peak resident memory of the process while the horde was built and run,
     /// less the floor's buffer (Linux, 0 elsewhere).
@@ -683,7 +686,7 @@ impl BenchReport {
         );
         row(
             &mut s,
-            "thread dispatch",
+            "step beyond timed pass",
             format!("{:.1} us", self.dispatch_us),
         );
         if let Some(e) = &self.error_vs_exact {

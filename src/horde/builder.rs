@@ -234,20 +234,32 @@ impl HordeBuilder {
         })
     }
 
-    /// The batched demons' weights' bytes (None past u64).
+    /// The batched demons' weights' bytes (None past u64): GTD(lambda)'s
+    /// secondary weights as many as its primary ones.
     fn weight_bytes(&self) -> Option<u64> {
         let bytes: u64 = self
             .specs
             .iter()
             .map(|s| {
-                if s.answer.learner == Learner::Gtd {
-                    8
+                let vectors = if s.answer.learner == Learner::Gtd {
+                    2
                 } else {
-                    self.store.bytes() as u64
-                }
+                    1
+                };
+                vectors * weight_bytes(self.store, s.answer.learner) as u64
             })
             .sum();
         (self.features.len() as u64).checked_mul(bytes)
+    }
+}
+
+/// Bytes a weight of a `learner` demon takes in `store`: GTD(lambda) groups
+/// stay f32 in the f16 store.
+fn weight_bytes(store: WeightStore, learner: Learner) -> usize {
+    if learner == Learner::Gtd {
+        4
+    } else {
+        store.bytes()
     }
 }
 
@@ -349,13 +361,7 @@ fn group(
         .zip(members)
         .enumerate()
         .map(|(g, (key, m))| {
-            // GTD groups stay f32 in the f16 store.
-            let bytes = if key.learner == Learner::Gtd {
-                4
-            } else {
-                store.bytes()
-            };
-            let lens = balanced(m.len(), most_per_block(bytes));
+            let lens = balanced(m.len(), most_per_block(weight_bytes(store, key.learner)));
             let mut at = 0;
             for (block, &len) in lens.iter().enumerate() {
                 for (slot, member) in m[at..at + len].iter().enumerate() {

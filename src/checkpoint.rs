@@ -34,7 +34,7 @@ use crate::error::{Error, Result};
 /// The first bytes of every checkpoint.
 pub const MAGIC: [u8; 8] = *b"HORDECK\x01";
 /// The format version this build writes and reads.
-pub const VERSION: u32 = 4;
+pub const VERSION: u32 = 5;
 /// Bytes before the payload: magic, version, payload length, payload checksum.
 pub const HEADER: usize = 8 + 4 + 8 + 8;
 /// Buffer size of the streaming reads and writes.

@@ -18,6 +18,7 @@ use super::lanes::{LaneStep, Lanes, lanes_delta, lanes_update};
 use super::rounding::{
     F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
+use super::runs::Runs;
 use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
@@ -78,6 +79,8 @@ pub(crate) struct Block {
     /// `pending[j] = k + 1` while column j waits for entry k of a deferred
     /// pass 2 ([`Block::step_with`]); sized to the features when first used.
     pending: Vec<u32>,
+    /// The columns whose uniform pass-2 writes wait (see [`super::runs`]).
+    pub(crate) runs: Runs,
     /// The emulated 16-bit store's rounding, if the weights are held so.
     pub rounder: Option<Rounder>,
     /// Demons frozen (those with `nonfinite` set).
@@ -216,6 +219,7 @@ impl Block {
             r_max: 0.0,
             froze: false,
             pending: Vec::new(),
+            runs: Runs::default(),
             rounder: None,
             frozen: 0,
             freezes: (0, 0),
@@ -247,6 +251,7 @@ impl Block {
     /// Rounds every write from now on to `store` (none for f32), seeded by
     /// the block's first demon.
     pub(crate) fn round_to(&mut self, store: WeightStore) {
+        self.flush_runs();
         let seed = self.ids.first().map_or(0, |&id| id as u64);
         self.rounder = Rounder::new(store, seed);
     }
@@ -288,14 +293,19 @@ impl Block {
         }
     }
 
-    /// Number of stored weights of the demons (`features * len`).
-    pub(crate) fn stored_len(&self) -> usize {
+    /// Columns (features) of the block.
+    pub(crate) fn features(&self) -> usize {
         let stored = if self.half {
             self.w16.len()
         } else {
             self.w.len()
         };
-        stored / self.stride.max(1) * self.len
+        stored / self.stride.max(1)
+    }
+
+    /// Number of stored weights of the demons (`features * len`).
+    pub(crate) fn stored_len(&self) -> usize {
+        self.features() * self.len
     }
 
     /// Takes stored weights back from f32 values as [`stored_weights`](Self::stored_weights)
@@ -332,8 +342,15 @@ impl Block {
         self.w16.make_resident();
     }
 
+    /// Writes every run's waiting writes ([`super::runs`]): U is then as the two passes leave it.
+    pub(crate) fn flush_runs(&mut self) {
+        self.runs.flush(&mut self.w);
+    }
+
     /// Zeroes one demon's weights and state and thaws it.
     pub fn reset(&mut self, slot: usize, features: usize) {
+        self.runs
+            .settle_lane(&mut self.w, slot, kernels::WEIGHT_LIMIT);
         let stride = self.stride;
         for j in 0..features {
             if self.half {
@@ -364,6 +381,7 @@ impl Block {
         if self.nonfinite[slot].take().is_some() {
             self.frozen -= 1;
         }
+        self.runs.recount_lane(&self.w, slot);
     }
 
     /// R'_k of epoch k (deferred groups).
@@ -573,6 +591,15 @@ impl Block {
         }
         let plan = view.plan;
         let deferred = !matches!(view.epochs, Epochs::Direct);
+        // A block that can hold runs never leaves a pass 2: its steps are
+        // then the same on every path.
+        let runs = deferred && !self.half && self.rounder.is_none();
+        if runs && before.is_none() && plan.runs && plan.cut.is_empty() {
+            self.step_incremental(view, input);
+            return false;
+        }
+        let may_leave = may_leave && !runs;
+        self.flush_runs();
         self.writes_at(input.step, false);
         let mut clock = input.clock();
         if let Some(before) = before {
@@ -679,6 +706,44 @@ impl Block {
         input.lap(&mut clock, |p| &p.pass2);
         self.after_step(view, input, clock);
         false
+    }
+
+    /// A deferred accumulating step as runs ([`super::runs`]): pass 1 reads
+    /// the columns entering x_{t+1} and writes those leaving it; pass 2 adds
+    /// to Q, or folds x_{t+1} with its waiting writes when the epoch closes.
+    fn step_incremental(&mut self, view: &GroupView<'_>, input: &StepInput<'_>) {
+        let plan = view.plan;
+        let mut clock = input.clock();
+        // The epochs' folds write columns of their own.
+        for &j in plan.evict.cols.iter().chain(&plan.lazy.cols) {
+            self.runs.settle(&mut self.w, j);
+        }
+        self.enter_epoch(plan);
+        self.freeze_bad(input.step);
+        input.lap(&mut clock, |p| &p.epochs);
+        self.runs
+            .pass1(&mut self.w, self.stride, input.x_next, &mut self.acc);
+        input.lap(&mut clock, |p| &p.pass1);
+        let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, true);
+        let s_max = match self.learn_all(k, input) {
+            Some(maxes) => maxes.2,
+            None => self.learn_each(k, input).2,
+        };
+        input.lap(&mut clock, |p| &p.per_demon);
+        if plan.fold {
+            let bad = checked(&mut self.w_max, &mut self.bad, plan.fold_max * s_max);
+            let (x, a) = (&plan.fold_cols, &plan.fold_a);
+            self.runs.fold(&mut self.w, x, a, &self.s, bad);
+            self.close_epoch(&plan.close);
+        } else {
+            let bad = checked(&mut self.w_max, &mut self.bad, plan.a_max * s_max);
+            self.runs.pass2(plan.a[0], &self.s);
+            if let Some(bad) = bad {
+                self.runs.check(&self.w, kernels::WEIGHT_LIMIT, bad);
+            }
+        }
+        input.lap(&mut clock, |p| &p.pass2);
+        self.after_step(view, input, clock);
     }
 
     /// Writes column j's entry of the pass 2 `before` left to this step, if
@@ -885,6 +950,7 @@ impl Block {
     /// every later update of U scales its zero S. O(n), once per frozen demon.
     fn materialize(&mut self, i: usize, tr: &EpochTrace) {
         let stride = self.stride;
+        self.runs.settle_lane(&mut self.w, i, kernels::WEIGHT_LIMIT);
         for j in 0..tr.coef.len() {
             let share = self.deferred_share(tr, j, i);
             if share == 0.0 {
@@ -907,6 +973,7 @@ impl Block {
         for r in self.r.chunks_exact_mut(stride) {
             r[i] = 0.0;
         }
+        self.runs.recount_lane(&self.w, i);
     }
 }
 
@@ -931,7 +998,8 @@ impl Block {
                     .fold(0.0f32, f32::max)
             };
             let h = self.gtd.as_ref().map_or(0.0, |g| largest(&g.h));
-            self.w_max = f64::from(largest(&self.w).max(h));
+            let runs = self.runs.largest(&self.w, &learning);
+            self.w_max = f64::from(largest(&self.w).max(h).max(runs));
         }
         self.r_max = max_abs(&self.r);
     }

@@ -161,6 +161,7 @@ impl Group {
         };
         for block in &mut self.blocks {
             if deferred {
+                block.flush_runs();
                 block.writes_at(step, true);
                 block.enter_epoch(plan);
             }
@@ -205,11 +206,12 @@ impl Group {
         )
     }
 
-    /// The weights of the demon at `slot` of block `block`, as f64 (U + ê S for deferred).
+    /// The weights of the demon at `slot` of block `block`, as f64 (U, its
+    /// waiting writes and ê S for deferred).
     pub fn weights(&self, block: usize, slot: usize) -> Vec<f64> {
         let b = &self.blocks[block];
         let mut w: Vec<f64> = (0..self.features)
-            .map(|j| f64::from(b.weight(j, slot)))
+            .map(|j| f64::from(b.weight(j, slot)) + b.runs.pending(j, slot))
             .collect();
         if let Some(tr) = self.trace.epochs() {
             for (j, w) in w.iter_mut().enumerate() {

@@ -308,6 +308,92 @@ fn fold_rows_impl(
     }
 }
 
+/// Columns a run kernel reads in one sweep over the lanes.
+const RUN_STREAMS: usize = 4;
+
+/// t += every column of `cols`, each in f64 ([`super::runs`]: columns entering runs).
+#[inline(always)]
+fn add_columns_f64_impl(w: &[f32], len: usize, cols: &[u32], t: &mut [f64]) {
+    let mut groups = cols.chunks_exact(RUN_STREAMS);
+    for (g, group) in groups.by_ref().enumerate() {
+        for &next in cols.iter().skip((g + 1) * RUN_STREAMS).take(RUN_STREAMS) {
+            prefetch_column(w, len, next);
+        }
+        let c: [&[f32]; RUN_STREAMS] =
+            std::array::from_fn(|k| &w[group[k] as usize * len..][..len]);
+        for (i, t) in t[..len].iter_mut().enumerate() {
+            *t += (f64::from(c[0][i]) + f64::from(c[1][i]))
+                + (f64::from(c[2][i]) + f64::from(c[3][i]));
+        }
+    }
+    for &j in groups.remainder() {
+        for (t, &c) in t[..len].iter_mut().zip(&w[j as usize * len..][..len]) {
+            *t += f64::from(c);
+        }
+    }
+}
+
+/// For every column of `cols`: t -= the column (in f64), then the column += d
+/// ([`super::runs`]: columns leaving runs that began at one snapshot).
+#[inline(always)]
+fn settle_columns_impl(w: &mut [f32], len: usize, cols: &[u32], d: &[f32], t: &mut [f64]) {
+    let d = &d[..len];
+    for (k, &j) in cols.iter().enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
+        let col = &mut w[j as usize * len..][..len];
+        for ((c, t), &d) in col.iter_mut().zip(t[..len].iter_mut()).zip(d) {
+            *t -= f64::from(*c);
+            *c += d;
+        }
+    }
+}
+
+/// d = Q - s as f32 and b -= n s: the writes of the runs begun at snapshot s,
+/// and B without the n of them that end.
+#[inline(always)]
+fn run_delta_impl(q: &[f64], s: &[f64], n: f64, b: &mut [f64], d: &mut [f32]) {
+    for (((d, b), &q), &s) in d.iter_mut().zip(b.iter_mut()).zip(q).zip(s) {
+        *d = (q - s) as f32;
+        *b -= n * s;
+    }
+}
+
+/// The fold of columns in runs ([`super::runs`]): column cols[k] += its
+/// waiting writes Q - Q_j (Q_j at snapshot `slot[j] - 1` of `snaps`) and
+/// a[k] * s, in f64 and rounded once; t = the sum of the new columns.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn fold_runs_impl(
+    w: &mut [f32],
+    len: usize,
+    cols: &[u32],
+    a: &[f64],
+    slot: &[u32],
+    snaps: &[f64],
+    q: &[f64],
+    s: &[f64],
+    t: &mut [f64],
+    mut bad: Option<&mut [u32]>,
+) {
+    t.iter_mut().for_each(|t| *t = 0.0);
+    for (k, (&j, &aj)) in cols.iter().zip(a).enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
+        let snap = &snaps[(slot[j as usize] as usize - 1) * len..][..len];
+        let col = &mut w[j as usize * len..][..len];
+        let lanes = q[..len].iter().zip(snap).zip(&s[..len]);
+        update_column(col, lanes, bad.as_deref_mut(), |c, ((&q, &qj), &s)| {
+            (f64::from(c) + (q - qj) + aj * s) as f32
+        });
+        for (t, &c) in t[..len].iter_mut().zip(col.iter()) {
+            *t += f64::from(c);
+        }
+    }
+}
+
 /// A kernel `$name` calling `$impl_`, compiled for the baseline and, on
 /// x86-64, for AVX2 and AVX-512, chosen at run time (also used by [`super::half`]).
 macro_rules! dispatch {
@@ -396,6 +482,22 @@ dispatch!(
 dispatch!(
     /// acc = sum over k of coef[k] times column cols[k] (f32 partial sums, then f64).
     sum_weighted => sum_weighted_impl(w: &[f32], len: usize, cols: &[u32], coef: &[f32], acc: &mut [f64], tmp: &mut [f32])
+);
+dispatch!(
+    /// t += every column of `cols` in f64.
+    add_columns_f64 => add_columns_f64_impl(w: &[f32], len: usize, cols: &[u32], t: &mut [f64])
+);
+dispatch!(
+    /// t -= each column of `cols` in f64, then the column += d.
+    settle_columns => settle_columns_impl(w: &mut [f32], len: usize, cols: &[u32], d: &[f32], t: &mut [f64])
+);
+dispatch!(
+    /// d = q - s as f32, b -= n s.
+    run_delta => run_delta_impl(q: &[f64], s: &[f64], n: f64, b: &mut [f64], d: &mut [f32])
+);
+dispatch!(
+    /// The fold of columns in runs, their waiting writes with it; t = their sum.
+    fold_runs => fold_runs_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], slot: &[u32], snaps: &[f64], q: &[f64], s: &[f64], t: &mut [f64], bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// Column j += va for every j in cols.

@@ -25,6 +25,7 @@ mod phases;
 mod recorded;
 mod reference;
 mod rounding;
+mod runs;
 mod rupee;
 mod state;
 mod step;

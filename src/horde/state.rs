@@ -10,6 +10,7 @@ use std::borrow::Cow;
 
 use super::block::Block;
 use super::group::Group;
+use super::runs::{Runs, RunsState};
 use super::trace::{MAX_CLOSED, Shared, slot};
 use crate::checkpoint::{Reader, Writer};
 use crate::error::Result;
@@ -45,6 +46,8 @@ struct BlockState<'a> {
     delta_sq: Cow<'a, [f64]>,
     nonfinite: Cow<'a, [Option<u64>]>,
     delta: Cow<'a, [f64]>,
+    /// The columns whose writes wait (deferred f32 blocks, see [`super::runs`]).
+    runs: RunsState,
 }
 
 /// A state as decoded from a file.
@@ -236,6 +239,7 @@ impl Block {
             delta_sq: Cow::Borrowed(&self.delta_sq),
             nonfinite: Cow::Borrowed(&self.nonfinite),
             delta: Cow::Borrowed(&self.delta),
+            runs: self.runs.state(self.len),
         }
     }
 
@@ -247,7 +251,12 @@ impl Block {
             && s.r.len() == closed * len
             && s.g.len() == g_len
             && per_demon.iter().all(|v| v.len() == len);
-        (!ok).then(|| format!("a block of another size or kind than this horde's {len} demons"))
+        if !ok {
+            return Some(format!(
+                "a block of another size or kind than this horde's {len} demons"
+            ));
+        }
+        Runs::mismatch(&s.runs, self.features(), len)
     }
 
     /// Copies `s` in (the shapes were checked), keeping this block's own
@@ -268,5 +277,7 @@ impl Block {
         self.nonfinite.copy_from_slice(&s.nonfinite);
         self.frozen = self.nonfinite.iter().filter(|f| f.is_some()).count();
         self.delta.copy_from_slice(&s.delta);
+        let features = self.features();
+        self.runs.import(&s.runs, features, len, stride);
     }
 }

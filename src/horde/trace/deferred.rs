@@ -209,6 +209,7 @@ impl Advance<'_> {
         let increment = self.increment(beta, plan.ex);
         let p_next = tr.scale * beta;
         plan.fold = beta == 0.0 || p_next < rebase_below || p_next > 1.0 / rebase_below;
+        plan.runs = self.rule == TraceRule::Accumulating && !x_next.is_empty();
         if plan.fold {
             // Pass 2 folds x_{t+1} (U += ê ⊗ S) and the epoch closes; x_{t+1}
             // starts the next one holding e_{t+1} itself (P = 1).

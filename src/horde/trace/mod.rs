@@ -119,6 +119,9 @@ pub(crate) struct Plan {
     pub cols: Vec<u32>,
     pub a: Vec<f32>,
     pub b: Vec<f32>,
+    /// A deferred accumulating step: pass 2 adds the same `a` S to every
+    /// column of x_{t+1}, or folds there (see [`super::runs`]).
+    pub runs: bool,
     /// Fold columns (x_{t+1}) with their ê_j.
     pub fold_cols: Vec<u32>,
     pub fold_a: Vec<f64>,
@@ -147,6 +150,7 @@ impl Plan {
             cols,
             a,
             b,
+            runs,
             fold_cols,
             fold_a,
             scratch: _,
@@ -155,7 +159,7 @@ impl Plan {
             fold_max,
         } = other;
         (self.p, self.x_hat, self.ex, self.overlap) = (*p, *x_hat, *ex, *overlap);
-        (self.alpha_t, self.fold) = (*alpha_t, *fold);
+        (self.alpha_t, self.fold, self.runs) = (*alpha_t, *fold, *runs);
         (self.a_max, self.b_max, self.fold_max) = (*a_max, *b_max, *fold_max);
         self.evict.copy_from(evict);
         self.lazy.copy_from(lazy);
@@ -182,6 +186,7 @@ impl Plan {
         self.cut.clear();
         self.close.clear();
         self.fold = false;
+        self.runs = false;
         self.alpha_t = alpha_t;
         self.overlap = overlap.map_or(0.0, |(x, y)| intersection_len(x, y) as f64);
     }

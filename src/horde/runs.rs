@@ -1,0 +1,419 @@
+//! The incremental step of a deferred group whose pass-2 writes are uniform:
+//! a column written on consecutive steps is read and written once per run
+//! of steps, not once per step.
+//!
+//! With an accumulating trace on binary features, pass 2 of a deferred step
+//! adds the same vector to every column of x_{t+1}: U_j += a_t S_t with a_t =
+//! -1/P_{t+1} ([`super::trace`]). Keep, per demon, the sum of those vectors
+//! since the runs were last flushed,
+//!
+//!   Q_t = sum over steps tau <= t of a_tau S_tau,
+//!
+//! and let a column that stays in x hold its stored U_j while its writes
+//! wait: with Q_j the value of Q when its run began, its true weight is
+//! U_j + Q - Q_j. A column is read when it enters x, and written when it
+//! leaves (U_j += Q - Q_j, one rounding to f32 for the whole run); the
+//! columns staying in x are not touched. Pass 1 needs the sum of the true
+//! weights over x_{t+1}, and with
+//!
+//!   T = sum over the runs' columns of the stored U_j,
+//!   B = sum over the runs' columns of Q_j,
+//!
+//! kept per demon as columns enter and leave, that sum is T + |x_{t+1}| Q - B:
+//! O(|x_t Δ x_{t+1}| d) for the step instead of O(m d). On nexting 86 of the
+//! 457 active columns enter at a step.
+//!
+//! Q_j is one of the last [`SNAPSHOTS`] values of Q; a run as old as that is
+//! settled and begins again. Everything that reads or writes weights another
+//! way (a fold closing an epoch, a cut, a checked write, a frozen demon, a
+//! reset) flushes the runs first, so that everywhere else U is as the two
+//! passes would leave it. The sums are in f64; Q, T and B start from 0 at each flush.
+
+use super::kernels;
+
+/// Values of Q kept for the runs' beginnings: a run that lasts this many steps is settled.
+pub(crate) const SNAPSHOTS: usize = 32;
+
+/// The runs of one block (see the module docs); empty until its first incremental step.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Runs {
+    /// `slot[j] = k + 1` while column j is in a run that began at snapshot k; 0 otherwise.
+    slot: Vec<u32>,
+    /// The columns of the last incremental step's x_{t+1}, in its order (a
+    /// column settled since has slot 0).
+    cols: Vec<u32>,
+    /// Q, T and B, a lane each.
+    q: Vec<f64>,
+    t: Vec<f64>,
+    b: Vec<f64>,
+    /// Q before the last pass 2 (the weights a step's unstorable write keeps).
+    q_prev: Vec<f64>,
+    /// Q at the beginning of runs, `stride` lanes at snapshot k.
+    snaps: Vec<f64>,
+    /// Snapshots taken since the last flush: the next is at `taken % SNAPSHOTS`.
+    taken: u64,
+    /// Columns entering at this step (reused buffer).
+    entering: Vec<u32>,
+    /// The columns leaving runs at this step, by snapshot (reused buffers).
+    leaving: Vec<Vec<u32>>,
+    /// Q - Q_k as f32 for one snapshot k (reused buffer).
+    d: Vec<f32>,
+}
+
+/// The marks of x_{t+1}'s columns in `slot` while a step sorts them.
+const NEXT: u32 = 1 << 31;
+
+/// What a checkpoint keeps of a block's runs (empty when none are open).
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub(crate) struct RunsState {
+    /// The last step's x_{t+1} and each column's `slot` (0: settled since).
+    pub cols: Vec<u32>,
+    pub slots: Vec<u32>,
+    /// Q, T and B of the demons, then every snapshot's Q, `len` values each.
+    pub q: Vec<f64>,
+    pub t: Vec<f64>,
+    pub b: Vec<f64>,
+    pub q_prev: Vec<f64>,
+    pub snaps: Vec<f64>,
+    pub taken: u64,
+}
+
+impl Runs {
+    /// Whether any column's writes wait.
+    pub fn is_open(&self) -> bool {
+        !self.cols.is_empty()
+    }
+
+    fn size(&mut self, features: usize, stride: usize) {
+        if self.slot.len() != features || self.q.len() != stride {
+            self.slot = vec![0; features];
+            self.q = vec![0.0; stride];
+            self.t = vec![0.0; stride];
+            self.b = vec![0.0; stride];
+            self.q_prev = vec![0.0; stride];
+            self.snaps = vec![0.0; SNAPSHOTS * stride];
+            self.leaving = vec![Vec::new(); SNAPSHOTS];
+            self.d = vec![0.0; stride];
+        }
+    }
+
+    /// The writes column j's lane `i` waits for: Q - Q_j (0 off the runs).
+    pub fn pending(&self, j: usize, i: usize) -> f64 {
+        match self.slot.get(j) {
+            Some(&k) if k != 0 => {
+                let stride = self.q.len();
+                self.q[i] - self.snaps[(k as usize - 1) * stride + i]
+            }
+            _ => 0.0,
+        }
+    }
+
+    /// Writes column j's waiting writes, U_j += Q - Q_j, and ends its run (T and B lose it).
+    fn end(&mut self, w: &mut [f32], j: u32) {
+        let k = std::mem::take(&mut self.slot[j as usize]) as usize;
+        if k == 0 {
+            return;
+        }
+        let stride = self.q.len();
+        let snap = &self.snaps[(k - 1) * stride..][..stride];
+        let col = &mut w[j as usize * stride..][..stride];
+        let lanes = col.iter_mut().zip(&mut self.t).zip(&mut self.b);
+        for (((c, t), b), (&q, &s)) in lanes.zip(self.q.iter().zip(snap)) {
+            *t -= f64::from(*c);
+            *b -= s;
+            *c += (q - s) as f32;
+        }
+    }
+
+    /// Settles column j if it is in a run (before another write reads or writes it).
+    pub fn settle(&mut self, w: &mut [f32], j: u32) {
+        if self.slot.get(j as usize).is_some_and(|&k| k != 0) {
+            self.end(w, j);
+        }
+    }
+
+    /// Settles every run: afterwards the stored U is every weight's own and Q, T, B are 0.
+    pub fn flush(&mut self, w: &mut [f32]) {
+        if !self.is_open() {
+            return;
+        }
+        for bucket in &mut self.leaving {
+            bucket.clear();
+        }
+        for &j in &self.cols {
+            let run = std::mem::take(&mut self.slot[j as usize]);
+            if run != 0 {
+                self.leaving[run as usize - 1].push(j);
+            }
+        }
+        self.settle_leaving(w);
+        self.cols.clear();
+        for v in [&mut self.q, &mut self.t, &mut self.b, &mut self.q_prev] {
+            v.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.taken = 0;
+    }
+
+    /// The columns in runs, each with its snapshot's lanes.
+    fn open_runs(&self) -> impl Iterator<Item = (usize, &[f64])> {
+        let stride = self.q.len();
+        self.cols.iter().filter_map(move |&j| {
+            let k = self.slot[j as usize] as usize;
+            (k != 0).then(|| (j as usize, &self.snaps[(k - 1) * stride..][..stride]))
+        })
+    }
+
+    /// Marks in `bad` every lane of which a column's true weight is not
+    /// storable (NaN or beyond `limit`), the check of a write the block's
+    /// bounds do not spare: it reads every run, and changes nothing.
+    pub fn check(&self, w: &[f32], limit: f32, bad: &mut [u32]) {
+        let stride = self.q.len();
+        for (j, snap) in self.open_runs() {
+            let col = &w[j * stride..][..stride];
+            for (((bad, &c), &q), &s) in bad.iter_mut().zip(col).zip(&self.q).zip(snap) {
+                let v = c + (q - s) as f32;
+                *bad |= u32::from(!(v.abs() <= limit));
+            }
+        }
+    }
+
+    /// Writes lane i's waiting writes on every run and leaves it none (its
+    /// snapshots at Q), touching no other lane: before a demon's weights are
+    /// read or rewritten on their own (it froze, or is reset). A weight
+    /// whose write is not storable keeps its value before the last pass 2.
+    pub fn settle_lane(&mut self, w: &mut [f32], i: usize, limit: f32) {
+        if !self.is_open() {
+            return;
+        }
+        let stride = self.q.len();
+        let (q, q_prev) = (self.q[i], self.q_prev[i]);
+        for n in 0..self.cols.len() {
+            let j = self.cols[n] as usize;
+            let k = self.slot[j] as usize;
+            if k == 0 {
+                continue;
+            }
+            let s = self.snaps[(k - 1) * stride + i];
+            let c = &mut w[j * stride + i];
+            let mut v = *c + (q - s) as f32;
+            if !(v.abs() <= limit) {
+                v = *c + (q_prev - s) as f32;
+            }
+            if v.abs() <= limit {
+                *c = v;
+            }
+        }
+        for snap in self.snaps.chunks_exact_mut(stride) {
+            snap[i] = q;
+        }
+        self.q_prev[i] = q;
+        self.recount_lane(w, i);
+    }
+
+    /// T and B of lane i from the stored weights, after they were written on
+    /// their own and with no writes waiting on the lane.
+    pub fn recount_lane(&mut self, w: &[f32], i: usize) {
+        if !self.is_open() {
+            return;
+        }
+        let stride = self.q.len();
+        let (mut t, mut n) = (0.0, 0.0);
+        for (j, _) in self.open_runs() {
+            t += f64::from(w[j * stride + i]);
+            n += 1.0;
+        }
+        self.t[i] = t;
+        self.b[i] = n * self.q[i];
+    }
+
+    /// Writes the waiting writes of the columns in `leaving`, whose runs have ended.
+    fn settle_leaving(&mut self, w: &mut [f32]) {
+        let stride = self.q.len();
+        for (r, cols) in self.leaving.iter().enumerate() {
+            if !cols.is_empty() {
+                let snap = &self.snaps[r * stride..][..stride];
+                let n = cols.len() as f64;
+                kernels::run_delta(&self.q, snap, n, &mut self.b, &mut self.d);
+                kernels::settle_columns(w, stride, cols, &self.d, &mut self.t);
+            }
+        }
+    }
+
+    /// Pass 1 of an incremental step: the runs move from the last step's
+    /// x_{t+1} to this step's `x` (the leaving columns written, the
+    /// entering ones read) and `acc` gets the sum of x's true weights.
+    pub fn pass1(&mut self, w: &mut [f32], stride: usize, x: &[u32], acc: &mut [f64]) {
+        self.size(w.len() / stride.max(1), stride);
+        let k = (self.taken % SNAPSHOTS as u64) as u32;
+        // Runs begun at snapshot k are as old as the snapshots go: they end (and begin again).
+        let aged = if self.taken >= SNAPSHOTS as u64 {
+            k + 1
+        } else {
+            0
+        };
+        for &j in x {
+            self.slot[j as usize] |= NEXT;
+        }
+        for bucket in &mut self.leaving {
+            bucket.clear();
+        }
+        for &j in &self.cols {
+            let s = &mut self.slot[j as usize];
+            let run = *s & !NEXT;
+            if run != 0 && (*s & NEXT == 0 || run == aged) {
+                self.leaving[run as usize - 1].push(j);
+                *s &= NEXT;
+            }
+        }
+        self.settle_leaving(w);
+        self.entering.clear();
+        for &j in x {
+            let s = &mut self.slot[j as usize];
+            *s &= !NEXT;
+            if *s == 0 {
+                *s = k + 1;
+                self.entering.push(j);
+            }
+        }
+        if !self.entering.is_empty() {
+            // Entering columns: T += U_j, B += Q.
+            let n = self.entering.len() as f64;
+            for (b, &q) in self.b.iter_mut().zip(&self.q) {
+                *b += n * q;
+            }
+            kernels::add_columns_f64(w, stride, &self.entering, &mut self.t);
+            self.snaps[k as usize * stride..][..stride].copy_from_slice(&self.q);
+            self.taken += 1;
+        }
+        self.cols.clear();
+        self.cols.extend_from_slice(x);
+        let m = x.len() as f64;
+        for (((a, &t), &q), &b) in acc.iter_mut().zip(&self.t).zip(&self.q).zip(&self.b) {
+            *a = t + m * q - b;
+        }
+    }
+
+    /// Pass 2 of an incremental step: Q += a S, the write to every column of x_{t+1}.
+    pub fn pass2(&mut self, a: f32, s: &[f64]) {
+        self.q_prev.copy_from_slice(&self.q);
+        let a = f64::from(a);
+        for (q, &s) in self.q.iter_mut().zip(s) {
+            *q += a * s;
+        }
+    }
+
+    /// Pass 2 of a step that closes the epoch: U_j += Q - Q_j + a_j S on
+    /// every column of `x` (the runs' columns, as pass 1 left them), then
+    /// the runs begin again there with nothing waiting (Q = 0).
+    pub fn fold(
+        &mut self,
+        w: &mut [f32],
+        x: &[u32],
+        a: &[f64],
+        s: &[f64],
+        bad: Option<&mut [u32]>,
+    ) {
+        debug_assert_eq!(x, &self.cols[..]);
+        let stride = self.q.len();
+        let (slot, snaps) = (&self.slot, &self.snaps);
+        kernels::fold_runs(w, stride, x, a, slot, snaps, &self.q, s, &mut self.t, bad);
+        for &j in x {
+            self.slot[j as usize] = 1;
+        }
+        for v in [&mut self.q, &mut self.q_prev, &mut self.b] {
+            v.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.snaps[..stride].iter_mut().for_each(|v| *v = 0.0);
+        self.taken = 1;
+    }
+
+    /// The largest |U_j + Q - Q_j| over the runs' columns, lanes weighted by `learning`.
+    pub fn largest(&self, w: &[f32], learning: &[f32]) -> f32 {
+        let stride = self.q.len();
+        let mut m = 0.0f32;
+        for &j in &self.cols {
+            let k = self.slot[j as usize] as usize;
+            if k == 0 {
+                continue;
+            }
+            let snap = &self.snaps[(k - 1) * stride..][..stride];
+            let col = &w[j as usize * stride..][..stride];
+            for (((&c, &q), &s), &l) in col.iter().zip(&self.q).zip(snap).zip(learning) {
+                m = m.max(((c + (q - s) as f32) * l).abs());
+            }
+        }
+        m
+    }
+
+    /// What a checkpoint keeps, the first `len` lanes of each vector.
+    pub fn state(&self, len: usize) -> RunsState {
+        if !self.is_open() {
+            return RunsState::default();
+        }
+        let stride = self.q.len();
+        RunsState {
+            cols: self.cols.clone(),
+            slots: self.cols.iter().map(|&j| self.slot[j as usize]).collect(),
+            q: self.q[..len].to_vec(),
+            t: self.t[..len].to_vec(),
+            b: self.b[..len].to_vec(),
+            q_prev: self.q_prev[..len].to_vec(),
+            snaps: self
+                .snaps
+                .chunks_exact(stride)
+                .flat_map(|s| &s[..len])
+                .copied()
+                .collect(),
+            taken: self.taken,
+        }
+    }
+
+    /// Why `s` cannot be this block's runs, if it cannot (`features` columns, `len` demons).
+    pub fn mismatch(s: &RunsState, features: usize, len: usize) -> Option<String> {
+        if s.cols.is_empty() {
+            let empty =
+                s.slots.is_empty() && [&s.q, &s.t, &s.b, &s.q_prev].iter().all(|v| v.is_empty());
+            return (!(empty && s.snaps.is_empty() && s.taken == 0))
+                .then(|| "runs with values but no columns".to_string());
+        }
+        let ok = s.slots.len() == s.cols.len()
+            && s.cols.iter().all(|&j| (j as usize) < features)
+            && s.slots.iter().all(|&k| k as usize <= SNAPSHOTS)
+            && [&s.q, &s.t, &s.b, &s.q_prev].iter().all(|v| v.len() == len)
+            && s.snaps.len() == SNAPSHOTS * len;
+        (!ok).then(|| {
+            format!("runs of another size than this block's {len} demons over {features} columns")
+        })
+    }
+
+    /// Takes the runs back from a checked `s` (padded lanes stay 0).
+    pub fn import(&mut self, s: &RunsState, features: usize, len: usize, stride: usize) {
+        self.size(features, stride);
+        self.slot.iter_mut().for_each(|k| *k = 0);
+        for v in [
+            &mut self.q,
+            &mut self.t,
+            &mut self.b,
+            &mut self.q_prev,
+            &mut self.snaps,
+        ] {
+            v.iter_mut().for_each(|v| *v = 0.0);
+        }
+        self.cols.clone_from(&s.cols);
+        for (&j, &k) in s.cols.iter().zip(&s.slots) {
+            self.slot[j as usize] = k;
+        }
+        if s.cols.is_empty() {
+            self.taken = 0;
+            return;
+        }
+        self.q[..len].copy_from_slice(&s.q);
+        self.t[..len].copy_from_slice(&s.t);
+        self.b[..len].copy_from_slice(&s.b);
+        self.q_prev[..len].copy_from_slice(&s.q_prev);
+        for (k, v) in s.snaps.chunks_exact(len.max(1)).enumerate() {
+            self.snaps[k * stride..][..len].copy_from_slice(v);
+        }
+        self.taken = s.taken;
+    }
+}

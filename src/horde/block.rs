@@ -593,9 +593,12 @@ impl Block {
         let deferred = !matches!(view.epochs, Epochs::Direct);
         // A block that can hold runs never leaves a pass 2: its steps are
         // then the same on every path.
-        let runs = deferred && !self.half && self.rounder.is_none();
+        let runs = !self.half && self.rounder.is_none();
         if runs && before.is_none() && plan.runs && plan.cut.is_empty() {
-            self.step_incremental(view, input);
+            match deferred {
+                true => self.step_incremental(view, input),
+                false => self.step_incremental_direct(view, input),
+            }
             return false;
         }
         let may_leave = may_leave && !runs;
@@ -718,11 +721,19 @@ impl Block {
         for &j in plan.evict.cols.iter().chain(&plan.lazy.cols) {
             self.runs.settle(&mut self.w, j);
         }
-        self.enter_epoch(plan);
+        // The cut is empty; the lazy columns catch up as they enter the runs.
+        self.catch_up(&plan.evict);
         self.freeze_bad(input.step);
         input.lap(&mut clock, |p| &p.epochs);
+        let lazy = &plan.lazy;
+        let bad = match lazy.cols.is_empty() {
+            true => None,
+            false => checked(&mut self.w_max, &mut self.bad, lazy.coef_max * self.r_max),
+        };
+        let (w, stride) = (&mut self.w, self.stride);
+        let catch_up = (lazy, &self.r[..], bad);
         self.runs
-            .pass1(&mut self.w, self.stride, input.x_next, &mut self.acc);
+            .pass1(w, stride, input.x_next, &mut self.acc, catch_up, false);
         input.lap(&mut clock, |p| &p.pass1);
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, true);
         let s_max = match self.learn_all(k, input) {
@@ -740,6 +751,47 @@ impl Block {
             self.runs.pass2(plan.a[0], &self.s);
             if let Some(bad) = bad {
                 self.runs.check(&self.w, kernels::WEIGHT_LIMIT, bad);
+            }
+        }
+        input.lap(&mut clock, |p| &p.pass2);
+        self.after_step(view, input, clock);
+    }
+
+    /// A direct step whose trace is x_t as runs ([`super::runs`]): pass 1
+    /// moves the runs to x_{t+1}, pass 2 adds the step's write to Q and to
+    /// the columns that left. A demon frozen by a write it could not store
+    /// keeps the weights it had before.
+    fn step_incremental_direct(&mut self, view: &GroupView<'_>, input: &StepInput<'_>) {
+        let plan = view.plan;
+        let mut clock = input.clock();
+        let (w, stride) = (&mut self.w, self.stride);
+        if !self.runs.hold(input.x) {
+            // The step writes x_t: the runs begin there, with nothing waiting.
+            self.runs.flush(w);
+            let none = (&plan.lazy, &self.r[..], None);
+            self.runs
+                .pass1(w, stride, input.x, &mut self.acc, none, false);
+        }
+        let none = (&plan.lazy, &self.r[..], None);
+        self.runs
+            .pass1(w, stride, input.x_next, &mut self.acc, none, true);
+        input.lap(&mut clock, |p| &p.pass1);
+        let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, false);
+        let a_max = match self.learn_all(k, input) {
+            Some(maxes) => maxes.0,
+            None => self.learn_each(k, input).0,
+        };
+        input.lap(&mut clock, |p| &p.per_demon);
+        let bad = checked(&mut self.w_max, &mut self.bad, plan.a_max * a_max);
+        let checking = bad.is_some();
+        self.runs
+            .pass2_direct(&mut self.w, plan.a[0], &self.a32, bad);
+        if checking {
+            self.freeze_bad(input.step);
+            for i in 0..self.len {
+                if self.nonfinite[i] == Some(input.step) {
+                    self.runs.settle_lane(&mut self.w, i, kernels::WEIGHT_LIMIT);
+                }
             }
         }
         input.lap(&mut clock, |p| &p.pass2);

@@ -160,8 +160,8 @@ impl Group {
             }
         };
         for block in &mut self.blocks {
+            block.flush_runs();
             if deferred {
-                block.flush_runs();
                 block.writes_at(step, true);
                 block.enter_epoch(plan);
             }

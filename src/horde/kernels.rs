@@ -350,6 +350,35 @@ fn settle_columns_impl(w: &mut [f32], len: usize, cols: &[u32], d: &[f32], t: &m
     }
 }
 
+/// [`fold_rows_impl`], then t += each new column in f64 ([`super::runs`]:
+/// columns entering runs that first catch up with the epochs they missed).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn fold_rows_add_impl(
+    w: &mut [f32],
+    len: usize,
+    cols: &[u32],
+    a: &[f64],
+    rows: &[u32],
+    r: &[f64],
+    t: &mut [f64],
+    mut bad: Option<&mut [u32]>,
+) {
+    for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
+        if let Some(&next) = cols.get(k + AHEAD) {
+            prefetch_column(w, len, next);
+        }
+        let col = &mut w[j as usize * len..][..len];
+        let r = &r[row as usize * len..][..len];
+        update_column(col, r.iter(), bad.as_deref_mut(), |c, &v| {
+            (f64::from(c) + aj * v) as f32
+        });
+        for (t, &c) in t[..len].iter_mut().zip(col.iter()) {
+            *t += f64::from(c);
+        }
+    }
+}
+
 /// d = Q - s as f32 and b -= n s: the writes of the runs begun at snapshot s,
 /// and B without the n of them that end.
 #[inline(always)]
@@ -490,6 +519,10 @@ dispatch!(
 dispatch!(
     /// t -= each column of `cols` in f64, then the column += d.
     settle_columns => settle_columns_impl(w: &mut [f32], len: usize, cols: &[u32], d: &[f32], t: &mut [f64])
+);
+dispatch!(
+    /// [`fold_rows`], then t += each new column in f64.
+    fold_rows_add => fold_rows_add_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], rows: &[u32], r: &[f64], t: &mut [f64], bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// d = q - s as f32, b -= n s.

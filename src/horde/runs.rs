@@ -30,6 +30,7 @@
 //! passes would leave it. The sums are in f64; Q, T and B start from 0 at each flush.
 
 use super::kernels;
+use super::trace::Folds;
 
 /// Values of Q kept for the runs' beginnings: a run that lasts this many steps is settled.
 pub(crate) const SNAPSHOTS: usize = 32;
@@ -52,8 +53,11 @@ pub(crate) struct Runs {
     snaps: Vec<f64>,
     /// Snapshots taken since the last flush: the next is at `taken % SNAPSHOTS`.
     taken: u64,
-    /// Columns entering at this step (reused buffer).
+    /// Columns entering at this step (reused buffer), and how many entered with those of `lazy`.
     entering: Vec<u32>,
+    entered: usize,
+    /// A direct step's runs that reach the snapshots' age while staying in x.
+    aged: Vec<u32>,
     /// The columns leaving runs at this step, by snapshot (reused buffers).
     leaving: Vec<Vec<u32>>,
     /// Q - Q_k as f32 for one snapshot k (reused buffer).
@@ -82,6 +86,11 @@ impl Runs {
     /// Whether any column's writes wait.
     pub fn is_open(&self) -> bool {
         !self.cols.is_empty()
+    }
+
+    /// Whether the runs are on the columns of `x` (as the last step left them).
+    pub fn hold(&self, x: &[u32]) -> bool {
+        self.is_open() && self.cols == x
     }
 
     fn size(&mut self, features: usize, stride: usize) {
@@ -241,8 +250,18 @@ impl Runs {
 
     /// Pass 1 of an incremental step: the runs move from the last step's
     /// x_{t+1} to this step's `x` (the leaving columns written, the
-    /// entering ones read) and `acc` gets the sum of x's true weights.
-    pub fn pass1(&mut self, w: &mut [f32], stride: usize, x: &[u32], acc: &mut [f64]) {
+    /// entering ones read, those of `lazy` first brought into the open epoch
+    /// from the rows `r`, checked if `bad`) and `acc` gets the sum of x's
+    /// true weights. No column of `lazy` may be in a run.
+    pub fn pass1(
+        &mut self,
+        w: &mut [f32],
+        stride: usize,
+        x: &[u32],
+        acc: &mut [f64],
+        (lazy, r, bad): (&Folds, &[f64], Option<&mut [u32]>),
+        direct: bool,
+    ) {
         self.size(w.len() / stride.max(1), stride);
         let k = (self.taken % SNAPSHOTS as u64) as u32;
         // Runs begun at snapshot k are as old as the snapshots go: they end (and begin again).
@@ -257,15 +276,23 @@ impl Runs {
         for bucket in &mut self.leaving {
             bucket.clear();
         }
+        self.aged.clear();
         for &j in &self.cols {
             let s = &mut self.slot[j as usize];
             let run = *s & !NEXT;
-            if run != 0 && (*s & NEXT == 0 || run == aged) {
+            let stays = *s & NEXT != 0;
+            if run != 0 && stays && run == aged && direct {
+                // Its run takes this step's write through Q first (pass2_direct).
+                self.aged.push(j);
+            } else if run != 0 && (!stays || run == aged) {
                 self.leaving[run as usize - 1].push(j);
                 *s &= NEXT;
             }
         }
         self.settle_leaving(w);
+        for &j in &lazy.cols {
+            self.slot[j as usize] = (k + 1) | NEXT;
+        }
         self.entering.clear();
         for &j in x {
             let s = &mut self.slot[j as usize];
@@ -275,14 +302,21 @@ impl Runs {
                 self.entering.push(j);
             }
         }
-        if !self.entering.is_empty() {
+        if !self.entering.is_empty() || !lazy.cols.is_empty() {
             // Entering columns: T += U_j, B += Q.
-            let n = self.entering.len() as f64;
+            let n = (self.entering.len() + lazy.cols.len()) as f64;
             for (b, &q) in self.b.iter_mut().zip(&self.q) {
                 *b += n * q;
             }
+            let (cols, coef, rows) = (&lazy.cols, &lazy.coef, &lazy.slots);
+            kernels::fold_rows_add(w, stride, cols, coef, rows, r, &mut self.t, bad);
             kernels::add_columns_f64(w, stride, &self.entering, &mut self.t);
-            self.snaps[k as usize * stride..][..stride].copy_from_slice(&self.q);
+            if !direct {
+                self.snaps[k as usize * stride..][..stride].copy_from_slice(&self.q);
+            }
+        }
+        self.entered = self.entering.len() + lazy.cols.len();
+        if self.entered > 0 || !self.aged.is_empty() {
             self.taken += 1;
         }
         self.cols.clear();
@@ -299,6 +333,46 @@ impl Runs {
         let a = f64::from(a);
         for (q, &s) in self.q.iter_mut().zip(s) {
             *q += a * s;
+        }
+    }
+
+    /// Pass 2 of a direct group's step whose trace is x_t ([`pass1`](Self::pass1)
+    /// with `direct` moved the runs to x_{t+1} already): the step's write
+    /// a A goes to the columns staying in x through Q, to those that left
+    /// on their own (checked if `bad`), and not to those that entered,
+    /// whose runs begin at Q after it.
+    pub fn pass2_direct(&mut self, w: &mut [f32], a: f32, va: &[f32], mut bad: Option<&mut [u32]>) {
+        self.q_prev.copy_from_slice(&self.q);
+        let n = self.entered as f64;
+        for (((d, &v), q), b) in self.d.iter_mut().zip(va).zip(&mut self.q).zip(&mut self.b) {
+            *d = a * v;
+            *q += f64::from(*d);
+            *b += n * f64::from(*d);
+        }
+        let stride = self.q.len();
+        if self.entered > 0 || !self.aged.is_empty() {
+            // The runs as old as the snapshots go end with this step's write
+            // and begin again at snapshot k, with those that entered.
+            let k = ((self.taken - 1) % SNAPSHOTS as u64) as usize;
+            for n in 0..self.aged.len() {
+                let j = self.aged[n];
+                self.end(w, j);
+                self.slot[j as usize] = k as u32 + 1;
+            }
+            self.snaps[k * stride..][..stride].copy_from_slice(&self.q);
+            let n = self.aged.len() as f64;
+            for (b, &q) in self.b.iter_mut().zip(&self.q) {
+                *b += n * q;
+            }
+            kernels::add_columns_f64(w, stride, &self.aged, &mut self.t);
+        }
+        for cols in &self.leaving {
+            if !cols.is_empty() {
+                kernels::add(w, stride, cols, &self.d, bad.as_deref_mut());
+            }
+        }
+        if let Some(bad) = bad {
+            self.check(w, kernels::WEIGHT_LIMIT, bad);
         }
     }
 

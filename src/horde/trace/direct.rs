@@ -118,6 +118,8 @@ impl Advance<'_> {
         } else {
             plan.cols.extend_from_slice(&tr.idx);
             plan.a.extend(tr.val.iter().map(|&v| v as f32));
+            // A trace of x_t alone, the same on every column: see `super::super::runs`.
+            plan.runs = !x.is_empty() && tr.idx == x && plan.a.iter().all(|&a| a == plan.a[0]);
         }
         let increment = self.increment(beta, plan.ex);
         if beta == 0.0 && drop_at_most >= 0.0 && max_abs(&tr.val).is_finite() {

@@ -119,8 +119,10 @@ pub(crate) struct Plan {
     pub cols: Vec<u32>,
     pub a: Vec<f32>,
     pub b: Vec<f32>,
-    /// A deferred accumulating step: pass 2 adds the same `a` S to every
-    /// column of x_{t+1}, or folds there (see [`super::runs`]).
+    /// The step can hold its writes as runs ([`super::runs`]): a deferred
+    /// accumulating step (pass 2 adds the same `a` S to every column of
+    /// x_{t+1}, or folds there), or a direct one whose trace is x_t with
+    /// the same value on every column.
     pub runs: bool,
     /// Fold columns (x_{t+1}) with their ê_j.
     pub fold_cols: Vec<u32>,

@@ -76,9 +76,6 @@ pub(crate) struct Block {
     pub r_max: f64,
     /// A demon froze since the block last looked.
     pub froze: bool,
-    /// `pending[j] = k + 1` while column j waits for entry k of a deferred
-    /// pass 2 ([`Block::step_with`]); sized to the features when first used.
-    pending: Vec<u32>,
     /// The columns whose uniform pass-2 writes wait (see [`super::runs`]).
     pub(crate) runs: Runs,
     /// The emulated 16-bit store's rounding, if the weights are held so.
@@ -218,7 +215,6 @@ impl Block {
             w_max: 0.0,
             r_max: 0.0,
             froze: false,
-            pending: Vec::new(),
             runs: Runs::default(),
             rounder: None,
             frozen: 0,
@@ -565,81 +561,32 @@ impl Block {
         self.s.iter_mut().for_each(|s| *s = 0.0);
     }
 
-    /// One step of this block's demons with the group's plan.
+    /// One step of this block's demons with the group's plan: through runs
+    /// where the step allows ([`super::runs`]), otherwise in two passes.
     pub fn step(&mut self, view: &GroupView<'_>, input: &StepInput<'_>) {
-        self.step_with(view, input, None, false);
-    }
-
-    /// [`step`](Self::step) within a chunk of planned steps: `before`, the
-    /// previous step's plan if that step left its pass 2 to this one, is
-    /// applied to each of its columns just before anything reads the column
-    /// (pass 1 reaches most of them anyway: one trip through the caches
-    /// instead of two), the rest after pass 1. With `may_leave`, this step
-    /// leaves its own pass 2 to the next where that keeps the numbers: a
-    /// plain f32 write with no check (see [`checked`]), no fold, no demon
-    /// frozen. Returns whether it did.
-    pub(crate) fn step_with(
-        &mut self,
-        view: &GroupView<'_>,
-        input: &StepInput<'_>,
-        before: Option<&super::trace::Plan>,
-        may_leave: bool,
-    ) -> bool {
         if view.learner == Learner::Gtd {
             self.step_gtd(view, input);
-            return false;
+            return;
         }
         let plan = view.plan;
         let deferred = !matches!(view.epochs, Epochs::Direct);
-        // A block that can hold runs never leaves a pass 2: its steps are
-        // then the same on every path.
         let runs = !self.half && self.rounder.is_none();
-        if runs && before.is_none() && plan.runs && plan.cut.is_empty() {
+        if runs && plan.runs && plan.cut.is_empty() {
             match deferred {
                 true => self.step_incremental(view, input),
                 false => self.step_incremental_direct(view, input),
             }
-            return false;
+            return;
         }
-        let may_leave = may_leave && !runs;
         self.flush_runs();
         self.writes_at(input.step, false);
         let mut clock = input.clock();
-        if let Some(before) = before {
-            if self.pending.len() * self.stride < self.w.len() {
-                self.pending = vec![0; self.w.len() / self.stride.max(1)];
-            }
-            for (k, &j) in before.cols.iter().enumerate() {
-                self.pending[j as usize] = k as u32 + 1;
-            }
-            // The epochs' folds read and write columns too.
-            for &j in plan.evict.cols.iter().chain(&plan.lazy.cols) {
-                self.settle(j, before);
-            }
-        }
         if deferred {
             self.enter_epoch(plan);
             self.freeze_bad(input.step);
             input.lap(&mut clock, |p| &p.epochs);
         }
-        match before {
-            Some(before) => {
-                kernels::sum_columns_after(
-                    &mut self.w,
-                    self.stride,
-                    input.x_next,
-                    &mut self.acc,
-                    &mut self.b32,
-                    &mut self.pending,
-                    &before.a,
-                    &self.a32,
-                );
-                for &j in &before.cols {
-                    self.settle(j, before);
-                }
-            }
-            None => self.sum_columns(input.x_next),
-        }
+        self.sum_columns(input.x_next);
         input.lap(&mut clock, |p| &p.pass1);
         let dutch = view.learner == Learner::TrueOnline;
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, dutch, deferred);
@@ -663,14 +610,9 @@ impl Block {
                 self.close_epoch(&plan.close);
             }
             self.after_step(view, input, clock);
-            return false;
+            return;
         }
         let bad = checked(&mut self.w_max, &mut self.bad, change);
-        let plain = self.rounder.is_none() && plan.b.is_empty() && !plan.fold;
-        if may_leave && bad.is_none() && plain && !self.froze {
-            self.after_step(view, input, clock);
-            return true;
-        }
         if plan.b.is_empty() {
             kernels::axpy(
                 &mut self.w,
@@ -708,7 +650,6 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.pass2);
         self.after_step(view, input, clock);
-        false
     }
 
     /// A deferred accumulating step as runs ([`super::runs`]): pass 1 reads
@@ -796,16 +737,6 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.pass2);
         self.after_step(view, input, clock);
-    }
-
-    /// Writes column j's entry of the pass 2 `before` left to this step, if
-    /// the column still waits for it.
-    fn settle(&mut self, j: u32, before: &super::trace::Plan) {
-        let k = std::mem::take(&mut self.pending[j as usize]) as usize;
-        if k != 0 {
-            let a = &before.a[k - 1..k];
-            kernels::axpy(&mut self.w, self.stride, &[j], a, &self.a32, None);
-        }
     }
 
     /// The per-demon part of a step, demon by demon: delta_i, A_i (and B_i for

@@ -132,46 +132,6 @@ fn sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut
     }
 }
 
-/// [`sum_columns_impl`] after a deferred pass 2: each column j with
-/// `pending[j] = k + 1` first gets w_j += a_k * va (the plain update of
-/// [`axpy_impl`]) and `pending[j] = 0`, just before it is read.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn sum_columns_after_impl(
-    w: &mut [f32],
-    len: usize,
-    x: &[u32],
-    acc: &mut [f64],
-    tmp: &mut [f32],
-    pending: &mut [u32],
-    a: &[f32],
-    va: &[f32],
-) {
-    acc.iter_mut().for_each(|a| *a = 0.0);
-    let tmp = &mut tmp[..len];
-    let mut settle = |w: &mut [f32], j: u32| {
-        let k = std::mem::take(&mut pending[j as usize]);
-        if k != 0 {
-            let aj = a[k as usize - 1];
-            let col = &mut w[j as usize * len..][..len];
-            update_column(col, va.iter(), None, |c, &v| c + aj * v);
-        }
-    };
-    for chunk in x.chunks(CHUNK) {
-        tmp.iter_mut().for_each(|t| *t = 0.0);
-        let mut streams = chunk.chunks_exact(STREAMS);
-        for group in streams.by_ref() {
-            group.iter().for_each(|&j| settle(w, j));
-            add_group(w, len, group, tmp);
-        }
-        for &j in streams.remainder() {
-            settle(w, j);
-            add_column(w, len, j, tmp);
-        }
-        add_partial(acc, tmp);
-    }
-}
-
 /// tmp += the STREAMS columns of `group`, each lane adding them in order.
 #[inline(always)]
 fn add_group(w: &[f32], len: usize, group: &[u32], tmp: &mut [f32]) {
@@ -337,13 +297,29 @@ fn add_columns_f64_impl(w: &[f32], len: usize, cols: &[u32], t: &mut [f64]) {
 /// ([`super::runs`]: columns leaving runs that began at one snapshot).
 #[inline(always)]
 fn settle_columns_impl(w: &mut [f32], len: usize, cols: &[u32], d: &[f32], t: &mut [f64]) {
-    let d = &d[..len];
-    for (k, &j) in cols.iter().enumerate() {
-        if let Some(&next) = cols.get(k + AHEAD) {
+    let (d, t) = (&d[..len], &mut t[..len]);
+    let mut groups = cols.chunks_exact(RUN_STREAMS);
+    for (g, group) in groups.by_ref().enumerate() {
+        for &next in cols.iter().skip((g + 1) * RUN_STREAMS).take(RUN_STREAMS) {
             prefetch_column(w, len, next);
         }
+        let ranges: [std::ops::Range<usize>; RUN_STREAMS] =
+            std::array::from_fn(|k| group[k] as usize * len..(group[k] as usize + 1) * len);
+        let [c0, c1, c2, c3] = w
+            .get_disjoint_mut(ranges)
+            .expect("the columns of a step are distinct");
+        for i in 0..len {
+            let (v0, v1, v2, v3) = (c0[i], c1[i], c2[i], c3[i]);
+            t[i] -= (f64::from(v0) + f64::from(v1)) + (f64::from(v2) + f64::from(v3));
+            c0[i] = v0 + d[i];
+            c1[i] = v1 + d[i];
+            c2[i] = v2 + d[i];
+            c3[i] = v3 + d[i];
+        }
+    }
+    for &j in groups.remainder() {
         let col = &mut w[j as usize * len..][..len];
-        for ((c, t), &d) in col.iter_mut().zip(t[..len].iter_mut()).zip(d) {
+        for ((c, t), &d) in col.iter_mut().zip(t.iter_mut()).zip(d) {
             *t -= f64::from(*c);
             *c += d;
         }
@@ -504,11 +480,6 @@ dispatch!(
     sum_columns => sum_columns_impl(w: &[f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32])
 );
 dispatch!(
-    /// [`sum_columns`] with a deferred pass 2 (w_j += a_k va on each column j
-    /// with `pending[j] = k + 1`) applied to each column just before it is read.
-    sum_columns_after => sum_columns_after_impl(w: &mut [f32], len: usize, x: &[u32], acc: &mut [f64], tmp: &mut [f32], pending: &mut [u32], a: &[f32], va: &[f32])
-);
-dispatch!(
     /// acc = sum over k of coef[k] times column cols[k] (f32 partial sums, then f64).
     sum_weighted => sum_weighted_impl(w: &[f32], len: usize, cols: &[u32], coef: &[f32], acc: &mut [f64], tmp: &mut [f32])
 );
@@ -592,58 +563,6 @@ mod tests {
         }
     }
 
-    /// A pass 2 left to the next pass 1 (each waiting column written just
-    /// before it is read) against the two passes one after the other: the
-    /// same weights and sums, bit for bit, with columns the sum reads that
-    /// wait and that do not, and waiting columns it never reads.
-    #[test]
-    fn a_pass_two_left_to_pass_one_gives_the_bits_of_both_in_turn() {
-        let mut rng = Xoshiro256PlusPlus::seed_from_u64(9);
-        let (features, len) = (60, 41);
-        let w0: Vec<f32> = (0..features * len)
-            .map(|_| rng.random_range(-1.0f32..1.0))
-            .collect();
-        let va: Vec<f32> = (0..len).map(|_| rng.random_range(-1.0f32..1.0)).collect();
-        let mut order: Vec<u32> = (0..features as u32).collect();
-        for m in [0, 5, 8, 17, 33] {
-            for i in (1..order.len()).rev() {
-                order.swap(i, rng.random_range(0..=i));
-            }
-            let x = &order[..m];
-            // Waiting: half the columns read, and some that are not.
-            let cols: Vec<u32> = order[m / 2..m + 7].to_vec();
-            let a: Vec<f32> = cols
-                .iter()
-                .map(|_| rng.random_range(-1.0f32..1.0))
-                .collect();
-            let mut want_w = w0.clone();
-            axpy(&mut want_w, len, &cols, &a, &va, None);
-            let (mut want, mut tmp) = (vec![0.0f64; len], vec![0.0f32; len]);
-            sum_columns(&want_w, len, x, &mut want, &mut tmp);
-
-            let mut w = w0.clone();
-            let mut pending = vec![0u32; features];
-            for (k, &j) in cols.iter().enumerate() {
-                pending[j as usize] = k as u32 + 1;
-            }
-            let mut acc = vec![0.0f64; len];
-            sum_columns_after(&mut w, len, x, &mut acc, &mut tmp, &mut pending, &a, &va);
-            for (k, &j) in cols.iter().enumerate() {
-                if std::mem::take(&mut pending[j as usize]) != 0 {
-                    axpy(&mut w, len, &[j], &a[k..=k], &va, None);
-                }
-            }
-            let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
-            assert_eq!(bits(&acc), bits(&want), "{m} columns");
-            assert!(
-                w.iter()
-                    .zip(&want_w)
-                    .all(|(a, b)| a.to_bits() == b.to_bits())
-            );
-            assert!(pending.iter().all(|&p| p == 0));
-        }
-    }
-
     /// The dispatched kernels (the widest path this CPU has) against their
     /// bodies called directly (the baseline): the same bits, and the same
     /// lanes marked where a write would leave the range.
@@ -705,5 +624,35 @@ mod tests {
         };
         assert_eq!(sums(true, false), sums(false, false));
         assert_eq!(sums(true, true), sums(false, true));
+        // The runs' kernels: weights, T and the lanes marked.
+        let slot: Vec<u32> = (0..features as u32).map(|j| j % 2 + 1).collect();
+        let snaps: Vec<f64> = (0..2 * len).map(|k| s[k % len] * 0.25).collect();
+        let d: Vec<f32> = va.iter().map(|x| x / 3e38).collect();
+        let runs = |direct: bool, k: usize| {
+            let (mut w, mut t, mut bad) = (w0.clone(), vec![0.5f64; len], vec![0u32; len]);
+            let bad_ = Some(&mut bad[..]);
+            let (w_, t_) = (&mut w, &mut t);
+            match (k, direct) {
+                (0, true) => settle_columns_impl(w_, len, &cols, &d, t_),
+                (0, false) => settle_columns(w_, len, &cols, &d, t_),
+                (1, true) => add_columns_f64_impl(w_, len, &cols, t_),
+                (1, false) => add_columns_f64(w_, len, &cols, t_),
+                (2, true) => fold_rows_add_impl(w_, len, &cols, &a64, &rows, &r, t_, bad_),
+                (2, false) => fold_rows_add(w_, len, &cols, &a64, &rows, &r, t_, bad_),
+                (3, true) => fold_runs_impl(w_, len, &cols, &a64, &slot, &snaps, &s, &s, t_, bad_),
+                (3, false) => fold_runs(w_, len, &cols, &a64, &slot, &snaps, &s, &s, t_, bad_),
+                _ => unreachable!(),
+            }
+            let w = w.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+            (w, t.iter().map(|x| x.to_bits()).collect::<Vec<_>>(), bad)
+        };
+        for k in 0..4 {
+            let (direct, dispatched) = (runs(true, k), runs(false, k));
+            assert_eq!(direct, dispatched, "runs kernel {k}");
+        }
+        assert!(
+            runs(true, 3).2.contains(&1),
+            "the fold of runs marked no lane"
+        );
     }
 }

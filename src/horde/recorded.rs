@@ -278,8 +278,6 @@ impl Horde {
             let run_block = |(block, seen): (&mut Block, &mut Vec<f64>)| {
                 let len = block.len;
                 seen.resize(steps.len() * len, 0.0);
-                // The step whose pass 2 waits for the next one's pass 1.
-                let mut left: Option<usize> = None;
                 for (s, (t, p)) in steps.iter().zip(plans).enumerate() {
                     let view = GroupView {
                         plan: &p.plan,
@@ -300,9 +298,7 @@ impl Horde {
                         ude_rate,
                         phases: None,
                     };
-                    let before = left.map(|l| &plans[l].plan);
-                    let leaves = block.step_with(&view, &input, before, s + 1 < steps.len());
-                    left = leaves.then_some(s);
+                    block.step(&view, &input);
                     if block.froze
                         && let Some(trace) = trace_after(start, rule, plans, g, steps, s)
                     {

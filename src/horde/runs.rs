@@ -12,7 +12,7 @@
 //! and let a column that stays in x hold its stored U_j while its writes
 //! wait: with Q_j the value of Q when its run began, its true weight is
 //! U_j + Q - Q_j. A column is read when it enters x, and written when it
-//! leaves (U_j += Q - Q_j, one rounding to f32 for the whole run); the
+//! leaves (U_j += Q - Q_j, one f32 addition for the whole run); the
 //! columns staying in x are not touched. Pass 1 needs the sum of the true
 //! weights over x_{t+1}, and with
 //!
@@ -23,11 +23,19 @@
 //! O(|x_t Δ x_{t+1}| d) for the step instead of O(m d). On nexting 86 of the
 //! 457 active columns enter at a step.
 //!
-//! Q_j is one of the last [`SNAPSHOTS`] values of Q; a run as old as that is
-//! settled and begins again. Everything that reads or writes weights another
-//! way (a fold closing an epoch, a cut, a checked write, a frozen demon, a
-//! reset) flushes the runs first, so that everywhere else U is as the two
-//! passes would leave it. The sums are in f64; Q, T and B start from 0 at each flush.
+//! A direct group whose trace is x_t itself (gamma or lambda 0) writes
+//! x_t after summing x_{t+1}: its runs move to x_{t+1} in pass 1 and the
+//! step's write reaches the staying columns through Q, the leaving ones
+//! directly, while the entering ones begin their runs after it.
+//!
+//! When an epoch closes, the fold writes every run with its waiting writes
+//! and the runs begin again with Q = 0. Q_j is one of the last [`SNAPSHOTS`]
+//! values of Q; a run as old as that is settled and begins again. A demon
+//! read or rewritten on its own (it froze, or is reset) has its lane
+//! settled, which touches no other demon; a write the block's bounds do not
+//! spare checks every run's true weight. Any other step (a cut, a replacing
+//! or dutch trace, a 16-bit store) flushes the runs first and takes the two
+//! passes. The sums are in f64.
 
 use super::kernels;
 use super::trace::Folds;
@@ -64,6 +72,11 @@ pub(crate) struct Runs {
     d: Vec<f32>,
 }
 
+/// Whether a weight may be stored: within `limit`, and not NaN.
+fn storable(v: f32, limit: f32) -> bool {
+    v.abs() <= limit
+}
+
 /// The marks of x_{t+1}'s columns in `slot` while a step sorts them.
 const NEXT: u32 = 1 << 31;
 
@@ -88,9 +101,9 @@ impl Runs {
         !self.cols.is_empty()
     }
 
-    /// Whether the runs are on the columns of `x` (as the last step left them).
+    /// Whether every column of `x` is in a run, and no other (as the last step left them).
     pub fn hold(&self, x: &[u32]) -> bool {
-        self.is_open() && self.cols == x
+        self.is_open() && self.cols == x && x.iter().all(|&j| self.slot[j as usize] != 0)
     }
 
     fn size(&mut self, features: usize, stride: usize) {
@@ -181,7 +194,7 @@ impl Runs {
             let col = &w[j * stride..][..stride];
             for (((bad, &c), &q), &s) in bad.iter_mut().zip(col).zip(&self.q).zip(snap) {
                 let v = c + (q - s) as f32;
-                *bad |= u32::from(!(v.abs() <= limit));
+                *bad |= u32::from(!storable(v, limit));
             }
         }
     }
@@ -205,7 +218,7 @@ impl Runs {
             let s = self.snaps[(k - 1) * stride + i];
             let c = &mut w[j * stride + i];
             let mut v = *c + (q - s) as f32;
-            if !(v.abs() <= limit) {
+            if !storable(v, limit) {
                 v = *c + (q_prev - s) as f32;
             }
             if v.abs() <= limit {
@@ -489,5 +502,112 @@ impl Runs {
             self.snaps[k * stride..][..len].copy_from_slice(v);
         }
         self.taken = s.taken;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    const FEATURES: usize = 40;
+    const LANES: usize = 19;
+
+    /// The next active set: each column stays with probability 0.93 (runs
+    /// far longer than [`SNAPSHOTS`] steps), the rest drawn anew, sorted.
+    fn next_x(rng: &mut Xoshiro256PlusPlus, x: &[u32]) -> Vec<u32> {
+        let mut next: Vec<u32> = x
+            .iter()
+            .copied()
+            .filter(|_| rng.random_range(0.0..1.0) < 0.93)
+            .collect();
+        while next.len() < 9 {
+            let j = rng.random_range(0..FEATURES as u32);
+            if !next.contains(&j) {
+                next.push(j);
+            }
+        }
+        next.sort_unstable();
+        next
+    }
+
+    /// The runs' weights (stored plus waiting) and sums against plain f64
+    /// weights updated column by column, over 600 steps with runs of every
+    /// length, columns settled alone, lanes settled alone and flushes.
+    #[test]
+    fn runs_hold_the_weights_and_sums_of_the_plain_updates() {
+        for direct in [false, true] {
+            let mut rng = Xoshiro256PlusPlus::seed_from_u64(11);
+            let mut plain = vec![0.0f64; FEATURES * LANES];
+            let mut w: Vec<f32> = (0..FEATURES * LANES)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            plain
+                .iter_mut()
+                .zip(&w)
+                .for_each(|(p, &w)| *p = f64::from(w));
+            let mut runs = Runs::default();
+            let (none, mut acc) = (Folds::default(), vec![0.0; LANES]);
+            let mut x = next_x(&mut rng, &[]);
+            let mut wrapped = false;
+            for step in 0..600 {
+                let x_next = next_x(&mut rng, &x);
+                let a: f32 = rng.random_range(-2.0..2.0);
+                let v: Vec<f32> = (0..LANES).map(|_| rng.random_range(-0.01..0.01)).collect();
+                // The sum pass 1 needs, before the step's write.
+                let sum_over = if direct { &x_next } else { &x };
+                if direct {
+                    if !runs.hold(&x) {
+                        runs.flush(&mut w);
+                        runs.pass1(&mut w, LANES, &x, &mut acc, (&none, &[], None), false);
+                    }
+                    runs.pass1(&mut w, LANES, &x_next, &mut acc, (&none, &[], None), true);
+                } else {
+                    runs.pass1(&mut w, LANES, &x, &mut acc, (&none, &[], None), false);
+                }
+                for (i, &got) in acc.iter().enumerate() {
+                    let want: f64 = sum_over
+                        .iter()
+                        .map(|&j| plain[j as usize * LANES + i])
+                        .sum();
+                    assert!(
+                        (got - want).abs() < 1e-4,
+                        "direct {direct}, step {step}, lane {i}: {got} vs {want}"
+                    );
+                }
+                // The write: to x_t (direct) or to the columns just summed.
+                for &j in &x {
+                    for i in 0..LANES {
+                        plain[j as usize * LANES + i] += f64::from(a * v[i]);
+                    }
+                }
+                if direct {
+                    runs.pass2_direct(&mut w, a, &v, None);
+                } else {
+                    let s: Vec<f64> = v.iter().map(|&v| f64::from(v)).collect();
+                    runs.pass2(a, &s);
+                }
+                wrapped |= runs.taken > SNAPSHOTS as u64;
+                match step % 150 {
+                    17 => runs.settle(&mut w, x_next[0]),
+                    29 => runs.settle_lane(&mut w, step % LANES, f32::MAX),
+                    131 => runs.flush(&mut w),
+                    _ => {}
+                }
+                for j in 0..FEATURES {
+                    for i in 0..LANES {
+                        let got = f64::from(w[j * LANES + i]) + runs.pending(j, i);
+                        let want = plain[j * LANES + i];
+                        assert!(
+                            (got - want).abs() < 1e-4,
+                            "direct {direct}, step {step}, column {j}, lane {i}: {got} vs {want}"
+                        );
+                    }
+                }
+                x = x_next;
+            }
+            assert!(wrapped, "the snapshots never wrapped");
+        }
     }
 }

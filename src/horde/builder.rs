@@ -289,22 +289,25 @@ impl Horde {
 }
 
 /// Demons per block for `features` columns of weights of `bytes` each, with
-/// at most `max_active` active: pass 1 reads a block's active columns and
-/// pass 2 writes them again, so they (max_active * len * bytes) are kept
-/// within about 2 MiB, which the last-level cache holds between the two
-/// passes, while each column's run (bytes * len) is long enough for the
-/// memory system to stream it; a block of a megabyte or more is then sized
-/// to fill whole 2 MiB pages (see [`Columns`](super::Columns)), a multiple
-/// of 16 demons. Blocks of active columns within 512 KiB (a core's L2) took
-/// 6 to 22% longer per step on nexting from 6,156 to 400,000 demons on a
-/// Zen 3 EPYC: short runs stream worse than L3 serves pass 2. The f16 store
-/// so takes blocks of twice the demons: from 10,000 to 400,000 nexting
-/// demons its step took 3 to 11% less than in blocks of the f32 store's
-/// length (the two interleaved in one process, on one thread and on two).
+/// at most `max_active` active: about a million active weights a block
+/// (4 MiB of f32 columns, 2 MiB of f16), each column's run (bytes * len)
+/// long enough for the memory system to stream it; a block of a megabyte
+/// or more is then sized to fill whole 2 MiB pages (see
+/// [`Columns`](super::Columns)), a multiple of 16 demons. A step through
+/// runs ([`super::runs`]) touches only the columns that change, and a
+/// block's cost beside them (its marks over x and its per-demon sums) is
+/// per block: on nexting at 100,000 demons, blocks of 2,272 f32 demons took
+/// 12% less per step than blocks of 1,136 on one thread and 15% less on
+/// two (4,544: 6% less again on one thread, but 7% more at 10,000 demons
+/// on two, whose blocks then no longer split evenly), interleaved in one
+/// process. The two passes of the f16 store read and write every active
+/// column: their 2 MiB stay in the last-level cache between the passes
+/// (blocks of half as many active bytes, within a core's L2, took 6 to 22%
+/// longer, their short runs streaming worse).
 pub(crate) fn block_len(features: usize, max_active: usize, bytes: usize) -> usize {
     // Column runs of at most 16 KiB.
     let most = (16 << 10) / bytes;
-    let len = ((2 << 20) / (bytes * max_active.max(1))).clamp(16, most);
+    let len = ((1 << 20) / max_active.max(1)).clamp(16, most);
     let size = |len: usize| bytes * features * len;
     if size(len) < 1 << 20 {
         return (len / 16 * 16).max(16);
@@ -482,29 +485,29 @@ mod tests {
     }
 
     #[test]
-    fn blocks_keep_their_active_columns_in_cache_and_fill_their_huge_pages() {
+    fn blocks_hold_about_a_million_active_weights_and_fill_their_huge_pages() {
         const HUGE: usize = 2 << 20;
         // The arm preset (641 features, 161 active) and nexting (5,929, 457),
         // f32 and f16.
         for (features, active, bytes, expected) in [
-            (641, 161, 4, 3_264),
-            (5_929, 457, 4, 1_136),
+            (641, 161, 4, 4_080),
+            (5_929, 457, 4, 2_288),
             (5_929, 457, 2, 2_288),
         ] {
             let len = block_len(features, active, bytes);
             assert_eq!(len, expected);
             assert_eq!(len % 16, 0);
-            // Within 2 MiB but for the rounding to whole pages.
-            let active_bytes = (bytes * active * len) as f64;
+            // About a million active weights but for the rounding to whole pages.
+            let active_weights = (active * len) as f64;
             assert!(
-                active_bytes <= 1.05 * (2 << 20) as f64,
-                "active columns past the cache"
+                active_weights <= 1.05 * (1 << 20) as f64,
+                "more active weights than a block holds"
             );
             let size = bytes * features * len;
             let pages = size.div_ceil(HUGE) * HUGE;
             assert!(size as f64 >= 0.95 * pages as f64, "{size} of {pages}");
         }
-        // Small blocks keep the cache rule alone, in runs of at most 16 KiB.
+        // Small blocks keep the first rule alone, in runs of at most 16 KiB.
         assert_eq!(block_len(100, 10, 4), 4096);
         assert_eq!(block_len(100, 10, 2), 8192);
         assert_eq!(block_len(10, 100_000, 4), 16);

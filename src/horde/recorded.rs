@@ -124,7 +124,7 @@ impl Horde {
     /// beyond the caches, fewer trips to memory than stepping one
     /// observation at a time (`horde bench --recorded`: 1.4 to 1.8 times
     /// the steps per second at 100,000 nexting demons; at 1,000, whose
-    /// weights live in the last-level cache, 1.1 to 1.5 times).
+    /// weights live in the last-level cache, 0.7 to 1.5 times).
     ///
     /// `each` hears of a chunk's steps once the whole chunk is learned. A
     /// transition [`step_after`](Self::step_after) would refuse stops the

@@ -365,9 +365,9 @@ fn run_delta_impl(q: &[f64], s: &[f64], n: f64, b: &mut [f64], d: &mut [f32]) {
     }
 }
 
-/// The fold of columns in runs ([`super::runs`]): column cols[k] += its
+/// The fold of columns in runs ([`super::runs`]): column `cols[k]` += its
 /// waiting writes Q - Q_j (Q_j at snapshot `slot[j] - 1` of `snaps`) and
-/// a[k] * s, in f64 and rounded once; t = the sum of the new columns.
+/// `a[k] * s`, in f64 and rounded once; t = the sum of the new columns.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn fold_runs_impl(

@@ -590,10 +590,7 @@ impl Block {
         input.lap(&mut clock, |p| &p.pass1);
         let dutch = view.learner == Learner::TrueOnline;
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, dutch, deferred);
-        let (mut a_max, b_max, s_max) = match self.learn_all(k, input) {
-            Some(maxes) => maxes,
-            None => self.learn_each(k, input),
-        };
+        let (mut a_max, b_max, s_max) = self.learn(k, input);
         if deferred && !plan.fold {
             // Pass 2 moves S into U on the trace's changed columns.
             for (a, &s) in self.a32.iter_mut().zip(&self.s) {
@@ -677,10 +674,7 @@ impl Block {
             .pass1(w, stride, input.x_next, &mut self.acc, catch_up, false);
         input.lap(&mut clock, |p| &p.pass1);
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, true);
-        let s_max = match self.learn_all(k, input) {
-            Some(maxes) => maxes.2,
-            None => self.learn_each(k, input).2,
-        };
+        let (_, _, s_max) = self.learn(k, input);
         input.lap(&mut clock, |p| &p.per_demon);
         if plan.fold {
             let bad = checked(&mut self.w_max, &mut self.bad, plan.fold_max * s_max);
@@ -718,10 +712,7 @@ impl Block {
             .pass1(w, stride, input.x_next, &mut self.acc, none, true);
         input.lap(&mut clock, |p| &p.pass1);
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, false);
-        let a_max = match self.learn_all(k, input) {
-            Some(maxes) => maxes.0,
-            None => self.learn_each(k, input).0,
-        };
+        let (a_max, _, _) = self.learn(k, input);
         input.lap(&mut clock, |p| &p.per_demon);
         let bad = checked(&mut self.w_max, &mut self.bad, plan.a_max * a_max);
         let checking = bad.is_some();
@@ -737,6 +728,16 @@ impl Block {
         }
         input.lap(&mut clock, |p| &p.pass2);
         self.after_step(view, input, clock);
+    }
+
+    /// The per-demon part of a step: in whole-block passes where no demon is
+    /// frozen and every update is finite, otherwise demon by demon. Returns
+    /// the largest |A_i|, |B_i| and |S_i|.
+    fn learn(&mut self, k: LaneStep, input: &StepInput<'_>) -> (f64, f64, f64) {
+        match self.learn_all(k, input) {
+            Some(maxes) => maxes,
+            None => self.learn_each(k, input),
+        }
     }
 
     /// The per-demon part of a step, demon by demon: delta_i, A_i (and B_i for

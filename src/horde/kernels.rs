@@ -254,6 +254,20 @@ fn fold_rows_impl(
     a: &[f64],
     rows: &[u32],
     r: &[f64],
+    bad: Option<&mut [u32]>,
+) {
+    fold_rows_into(w, len, (cols, a, rows), r, None, bad);
+}
+
+/// Column `cols[k]` += `a[k]` times row `rows[k]` of `r`, in f64, rounded once;
+/// with `t`, t += each new column in f64.
+#[inline(always)]
+fn fold_rows_into(
+    w: &mut [f32],
+    len: usize,
+    (cols, a, rows): (&[u32], &[f64], &[u32]),
+    r: &[f64],
+    mut t: Option<&mut [f64]>,
     mut bad: Option<&mut [u32]>,
 ) {
     for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
@@ -265,6 +279,11 @@ fn fold_rows_impl(
         update_column(col, r.iter(), bad.as_deref_mut(), |c, &v| {
             (f64::from(c) + aj * v) as f32
         });
+        if let Some(t) = t.as_deref_mut() {
+            for (t, &c) in t[..len].iter_mut().zip(col.iter()) {
+                *t += f64::from(c);
+            }
+        }
     }
 }
 
@@ -338,21 +357,9 @@ fn fold_rows_add_impl(
     rows: &[u32],
     r: &[f64],
     t: &mut [f64],
-    mut bad: Option<&mut [u32]>,
+    bad: Option<&mut [u32]>,
 ) {
-    for (k, ((&j, &aj), &row)) in cols.iter().zip(a).zip(rows).enumerate() {
-        if let Some(&next) = cols.get(k + AHEAD) {
-            prefetch_column(w, len, next);
-        }
-        let col = &mut w[j as usize * len..][..len];
-        let r = &r[row as usize * len..][..len];
-        update_column(col, r.iter(), bad.as_deref_mut(), |c, &v| {
-            (f64::from(c) + aj * v) as f32
-        });
-        for (t, &c) in t[..len].iter_mut().zip(col.iter()) {
-            *t += f64::from(c);
-        }
-    }
+    fold_rows_into(w, len, (cols, a, rows), r, Some(t), bad);
 }
 
 /// d = Q - s as f32 and b -= n s: the writes of the runs begun at snapshot s,

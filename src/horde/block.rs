@@ -19,7 +19,7 @@ use super::rounding::{
     F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
 use super::runs::Runs;
-use super::trace::{EPOCHS, EpochTrace, Folds, max_abs, slot};
+use super::trace::{EPOCHS, Entry, EpochTrace, Folds, max_abs, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
 
@@ -918,7 +918,7 @@ impl Block {
     /// holds: W_j - U_j = c_j S_i in the open epoch, c_j (R'_{k_j} + π(k_j) S_i)
     /// for a column of a closed epoch (which also holds its share of the open one).
     pub fn deferred_share(&self, tr: &EpochTrace, j: usize, i: usize) -> f64 {
-        let (c, k) = (tr.coef[j], tr.epoch[j]);
+        let Entry { coef: c, epoch: k } = tr.entries[j];
         if c == 0.0 {
             0.0
         } else if k == tr.cur {
@@ -935,7 +935,7 @@ impl Block {
     fn materialize(&mut self, i: usize, tr: &EpochTrace) {
         let stride = self.stride;
         self.runs.settle_lane(&mut self.w, i, kernels::WEIGHT_LIMIT);
-        for j in 0..tr.coef.len() {
+        for j in 0..tr.entries.len() {
             let share = self.deferred_share(tr, j, i);
             if share == 0.0 {
                 continue;

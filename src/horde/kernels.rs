@@ -382,7 +382,7 @@ fn fold_runs_impl(
     len: usize,
     cols: &[u32],
     a: &[f64],
-    slot: &[u32],
+    slot: &[u8],
     snaps: &[f64],
     q: &[f64],
     s: &[f64],
@@ -508,7 +508,7 @@ dispatch!(
 );
 dispatch!(
     /// The fold of columns in runs, their waiting writes with it; t = their sum.
-    fold_runs => fold_runs_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], slot: &[u32], snaps: &[f64], q: &[f64], s: &[f64], t: &mut [f64], bad: Option<&mut [u32]>)
+    fold_runs => fold_runs_impl(w: &mut [f32], len: usize, cols: &[u32], a: &[f64], slot: &[u8], snaps: &[f64], q: &[f64], s: &[f64], t: &mut [f64], bad: Option<&mut [u32]>)
 );
 dispatch!(
     /// Column j += va for every j in cols.
@@ -632,7 +632,7 @@ mod tests {
         assert_eq!(sums(true, false), sums(false, false));
         assert_eq!(sums(true, true), sums(false, true));
         // The runs' kernels: weights, T and the lanes marked.
-        let slot: Vec<u32> = (0..features as u32).map(|j| j % 2 + 1).collect();
+        let slot: Vec<u8> = (0..features).map(|j| (j % 2 + 1) as u8).collect();
         let snaps: Vec<f64> = (0..2 * len).map(|k| s[k % len] * 0.25).collect();
         let d: Vec<f32> = va.iter().map(|x| x / 3e38).collect();
         let runs = |direct: bool, k: usize| {

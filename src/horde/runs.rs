@@ -46,8 +46,10 @@ pub(crate) const SNAPSHOTS: usize = 32;
 /// The runs of one block (see the module docs); empty until its first incremental step.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Runs {
-    /// `slot[j] = k + 1` while column j is in a run that began at snapshot k; 0 otherwise.
-    slot: Vec<u32>,
+    /// `slot[j] = k + 1` while column j is in a run that began at snapshot k;
+    /// 0 otherwise. A byte a feature, so that a step's marks over x stay in
+    /// few cache lines.
+    slot: Vec<u8>,
     /// The columns of the last incremental step's x_{t+1}, in its order (a
     /// column settled since has slot 0).
     cols: Vec<u32>,
@@ -78,7 +80,11 @@ fn storable(v: f32, limit: f32) -> bool {
 }
 
 /// The marks of x_{t+1}'s columns in `slot` while a step sorts them.
-const NEXT: u32 = 1 << 31;
+const NEXT: u8 = 1 << 7;
+const _: () = assert!(
+    SNAPSHOTS < NEXT as usize,
+    "a snapshot's mark k + 1 fits below NEXT"
+);
 
 /// What a checkpoint keeps of a block's runs (empty when none are open).
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -276,7 +282,7 @@ impl Runs {
         direct: bool,
     ) {
         self.size(w.len() / stride.max(1), stride);
-        let k = (self.taken % SNAPSHOTS as u64) as u32;
+        let k = (self.taken % SNAPSHOTS as u64) as u8;
         // Runs begun at snapshot k are as old as the snapshots go: they end (and begin again).
         let aged = if self.taken >= SNAPSHOTS as u64 {
             k + 1
@@ -370,7 +376,7 @@ impl Runs {
             for n in 0..self.aged.len() {
                 let j = self.aged[n];
                 self.end(w, j);
-                self.slot[j as usize] = k as u32 + 1;
+                self.slot[j as usize] = k as u8 + 1;
             }
             self.snaps[k * stride..][..stride].copy_from_slice(&self.q);
             let n = self.aged.len() as f64;
@@ -440,7 +446,11 @@ impl Runs {
         let stride = self.q.len();
         RunsState {
             cols: self.cols.clone(),
-            slots: self.cols.iter().map(|&j| self.slot[j as usize]).collect(),
+            slots: self
+                .cols
+                .iter()
+                .map(|&j| u32::from(self.slot[j as usize]))
+                .collect(),
             q: self.q[..len].to_vec(),
             t: self.t[..len].to_vec(),
             b: self.b[..len].to_vec(),
@@ -488,7 +498,7 @@ impl Runs {
         }
         self.cols.clone_from(&s.cols);
         for (&j, &k) in s.cols.iter().zip(&s.slots) {
-            self.slot[j as usize] = k;
+            self.slot[j as usize] = k as u8;
         }
         if s.cols.is_empty() {
             self.taken = 0;

@@ -11,7 +11,7 @@ use std::borrow::Cow;
 use super::block::Block;
 use super::group::Group;
 use super::runs::{Runs, RunsState};
-use super::trace::{MAX_CLOSED, Shared, slot};
+use super::trace::{Entry, MAX_CLOSED, Shared, slot};
 use crate::checkpoint::{Reader, Writer};
 use crate::error::Result;
 
@@ -72,12 +72,12 @@ impl Group {
                 0..0,
             ),
             Shared::Deferred { epochs: tr, .. } => {
-                let support = (0..tr.coef.len()).filter(|&j| tr.coef[j] != 0.0);
+                let support = (0..tr.entries.len()).filter(|&j| tr.entries[j].coef != 0.0);
                 (
                     GroupState {
                         idx: support.clone().map(|j| j as u32).collect(),
-                        val: support.clone().map(|j| tr.coef[j]).collect(),
-                        epoch: support.map(|j| tr.epoch[j]).collect(),
+                        val: support.clone().map(|j| tr.entries[j].coef).collect(),
+                        epoch: support.map(|j| tr.entries[j].epoch).collect(),
                         scale: tr.scale,
                         alpha_t: self.alpha_t,
                         cur: tr.cur,
@@ -152,11 +152,15 @@ impl Group {
         self.alpha_t = state.alpha_t;
         let closed = match &mut self.trace {
             Shared::Deferred { epochs: tr, .. } => {
-                tr.coef.iter_mut().for_each(|c| *c = 0.0);
-                tr.epoch.iter_mut().for_each(|k| *k = state.cur);
-                for ((&j, &c), &k) in state.idx.iter().zip(state.val.iter()).zip(&state.epoch) {
-                    tr.coef[j as usize] = c;
-                    tr.epoch[j as usize] = k;
+                let untouched = Entry {
+                    coef: 0.0,
+                    epoch: state.cur,
+                };
+                tr.entries.iter_mut().for_each(|e| *e = untouched);
+                for ((&j, &coef), &epoch) in
+                    state.idx.iter().zip(state.val.iter()).zip(&state.epoch)
+                {
+                    tr.entries[j as usize] = Entry { coef, epoch };
                 }
                 tr.cur = state.cur;
                 tr.oldest = state.oldest;

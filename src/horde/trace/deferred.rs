@@ -34,13 +34,21 @@ pub(crate) const EPOCHS: u64 = 32;
 /// (a rho = 0 cut and a fold), so it begins with at most `MAX_CLOSED - 2`.
 pub(crate) const MAX_CLOSED: u64 = EPOCHS - 1;
 
+/// A column's entry of the deferred trace: c_j and k_j side by side, so
+/// that a step reads one cache line for each active column.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub(crate) struct Entry {
+    /// c_j, in the units of epoch k_j; 0 off the trace.
+    pub coef: f64,
+    /// k_j.
+    pub epoch: u64,
+}
+
 /// The deferred trace: e_j = P c_j π(k_j) (see the module docs), kept dense.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct EpochTrace {
-    /// c_j, in the units of epoch k_j; 0 off the trace.
-    pub coef: Vec<f64>,
-    /// k_j.
-    pub epoch: Vec<u64>,
+    /// Every column's entry.
+    pub entries: Vec<Entry>,
     /// The open epoch.
     pub cur: u64,
     /// No coefficient is in an epoch older than this.
@@ -58,8 +66,7 @@ pub(crate) fn slot(k: u64) -> u32 {
 impl EpochTrace {
     pub fn new(features: usize) -> Self {
         EpochTrace {
-            coef: vec![0.0; features],
-            epoch: vec![0; features],
+            entries: vec![Entry::default(); features],
             cur: 0,
             oldest: 0,
             pi: vec![1.0; EPOCHS as usize],
@@ -88,23 +95,27 @@ impl EpochTrace {
     /// records (j, c_j, slot of k_j) for the blocks' U_j += c_j R'_{k_j}.
     #[inline]
     pub fn catch_up(&mut self, j: u32, out: &mut Folds) {
-        let ju = j as usize;
-        let k = self.epoch[ju];
+        let Entry { coef: c, epoch: k } = self.entries[j as usize];
         if k == self.cur {
             return;
         }
-        let c = self.coef[ju];
-        if c != 0.0 {
+        let coef = if c != 0.0 {
             out.push(j, c, slot(k));
-            self.coef[ju] = c * self.pi(k);
-        }
-        self.epoch[ju] = self.cur;
+            c * self.pi(k)
+        } else {
+            c
+        };
+        self.entries[j as usize] = Entry {
+            coef,
+            epoch: self.cur,
+        };
     }
 
     /// Nonzero entries of e.
     pub fn nnz(&self) -> usize {
-        (0..self.coef.len())
-            .filter(|&j| self.coef[j] != 0.0 && self.pi(self.epoch[j]) != 0.0)
+        self.entries
+            .iter()
+            .filter(|e| e.coef != 0.0 && self.pi(e.epoch) != 0.0)
             .count()
     }
 
@@ -129,7 +140,7 @@ impl EpochTrace {
         self.scale = 1.0;
         for &j in x {
             self.catch_up(j, lazy);
-            self.coef[j as usize] = add;
+            self.entries[j as usize].coef = add;
         }
     }
 
@@ -140,8 +151,8 @@ impl EpochTrace {
             return;
         }
         let keep = self.cur - EPOCHS / 2;
-        for j in 0..self.coef.len() {
-            if self.epoch[j] < keep {
+        for j in 0..self.entries.len() {
+            if self.entries[j].epoch < keep {
                 self.catch_up(j as u32, out);
             }
         }
@@ -206,11 +217,10 @@ impl Advance<'_> {
         for (n, &j) in x_next.iter().enumerate() {
             // The trace's entries lie far apart, often beyond the core's caches.
             if let Some(&ahead) = x_next.get(n + PREFETCH_AHEAD) {
-                prefetch_column(&tr.coef, 1, ahead);
-                prefetch_column(&tr.epoch, 1, ahead);
+                prefetch_column(&tr.entries, 1, ahead);
             }
             tr.catch_up(j, &mut plan.lazy);
-            x_hat += tr.coef[j as usize];
+            x_hat += tr.entries[j as usize].coef;
         }
         plan.p = p;
         plan.x_hat = x_hat;
@@ -224,7 +234,7 @@ impl Advance<'_> {
             // starts the next one holding e_{t+1} itself (P = 1).
             plan.fold_cols.extend_from_slice(x_next);
             plan.fold_a
-                .extend(x_next.iter().map(|&j| tr.coef[j as usize]));
+                .extend(x_next.iter().map(|&j| tr.entries[j as usize].coef));
             if self.rule == TraceRule::Dutch {
                 plan.cols.extend_from_slice(x);
                 plan.a.resize(x.len(), 0.0);
@@ -232,9 +242,12 @@ impl Advance<'_> {
             }
             tr.close(p_next, &mut plan.close);
             for &j in x_next {
-                let d = tr.coef[j as usize] * p_next;
-                tr.coef[j as usize] = d + increment(d);
-                tr.epoch[j as usize] = tr.cur;
+                let e = &mut tr.entries[j as usize];
+                let d = e.coef * p_next;
+                *e = Entry {
+                    coef: d + increment(d),
+                    epoch: tr.cur,
+                };
             }
             tr.scale = 1.0;
         } else {
@@ -243,10 +256,10 @@ impl Advance<'_> {
             // Accumulating and dutch increments are the same on every column.
             let same = (self.rule != TraceRule::Replacing).then(|| increment(0.0) / p_next);
             for &j in x_next {
-                let v = tr.coef[j as usize];
-                let delta = same.unwrap_or_else(|| increment(p_next * v) / p_next);
+                let c = &mut tr.entries[j as usize].coef;
+                let delta = same.unwrap_or_else(|| increment(p_next * *c) / p_next);
                 plan.scratch.push(-delta as f32);
-                tr.coef[j as usize] = v + delta;
+                *c += delta;
             }
             tr.scale = p_next;
             if self.rule == TraceRule::Dutch {

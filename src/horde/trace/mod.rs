@@ -17,7 +17,7 @@
 mod deferred;
 mod direct;
 
-pub(crate) use deferred::{EPOCHS, EpochTrace, Folds, MAX_CLOSED, slot};
+pub(crate) use deferred::{EPOCHS, Entry, EpochTrace, Folds, MAX_CLOSED, slot};
 pub(crate) use direct::SparseTrace;
 
 /// The largest magnitude in `v`, infinite if any is NaN. The magnitudes of

@@ -790,8 +790,14 @@ impl Block {
             }
             self.alpha_for = Some(input.active_now);
         }
-        for i in 0..self.len {
-            self.cz[i] = self.cumulant_term(i, k.gamma, input.observation);
+        // cumulant_term of every demon, in one loop over the two lists.
+        let (obs, gamma) = (input.observation, k.gamma);
+        let terms = self.cumulant.iter().zip(&self.terminal);
+        for (cz, (c, z)) in self.cz.iter_mut().zip(terms) {
+            *cz = match gamma < 1.0 {
+                true => c.eval(obs) + (1.0 - gamma) * z.eval(obs),
+                false => c.eval(obs) + 0.0,
+            };
         }
         let n = self.len;
         let lanes = Lanes {

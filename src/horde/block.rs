@@ -18,7 +18,7 @@ use super::lanes::{LaneStep, Lanes, lanes_delta, lanes_update};
 use super::rounding::{
     F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
-use super::runs::Runs;
+use super::runs::{Change, Runs};
 use super::trace::{EPOCHS, Entry, EpochTrace, Folds, max_abs, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;
@@ -155,6 +155,8 @@ pub(crate) struct StepInput<'a> {
     pub x: &'a [u32],
     /// x_{t+1}, as weight columns.
     pub x_next: &'a [u32],
+    /// The columns that leave and enter between them, if the step has them.
+    pub change: Option<Change<'a>>,
     /// |x_t|, for per-active step sizes.
     pub active_now: usize,
     /// S_{t+1}, for the cumulants.
@@ -670,8 +672,15 @@ impl Block {
         };
         let (w, stride) = (&mut self.w, self.stride);
         let catch_up = (lazy, &self.r[..], bad);
-        self.runs
-            .pass1(w, stride, input.x_next, &mut self.acc, catch_up, false);
+        self.runs.pass1(
+            w,
+            stride,
+            input.x_next,
+            input.change,
+            &mut self.acc,
+            catch_up,
+            false,
+        );
         input.lap(&mut clock, |p| &p.pass1);
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, true);
         let (_, _, s_max) = self.learn(k, input);
@@ -705,11 +714,11 @@ impl Block {
             self.runs.flush(w);
             let none = (&plan.lazy, &self.r[..], None);
             self.runs
-                .pass1(w, stride, input.x, &mut self.acc, none, false);
+                .pass1(w, stride, input.x, None, &mut self.acc, none, false);
         }
         let none = (&plan.lazy, &self.r[..], None);
         self.runs
-            .pass1(w, stride, input.x_next, &mut self.acc, none, true);
+            .pass1(w, stride, input.x_next, None, &mut self.acc, none, true);
         input.lap(&mut clock, |p| &p.pass1);
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, false);
         let (a_max, _, _) = self.learn(k, input);
@@ -1053,6 +1062,7 @@ mod tests {
         let input = StepInput {
             x: &[],
             x_next: &[],
+            change: None,
             active_now: 5,
             observation: &observation,
             step: 3,

@@ -14,6 +14,7 @@ use rayon::prelude::*;
 
 use super::block::{Block, StepInput};
 use super::group::{Epochs, GroupView};
+use super::runs::Change;
 use super::stream::{SensorPolicy, first_nonfinite};
 use super::trace::{Advance, EpochTrace, Plan, Shared, Signals, TraceRule};
 use super::{Group, Horde};
@@ -70,6 +71,9 @@ struct Planned {
 struct Transition {
     x: Vec<u32>,
     x_next: Vec<u32>,
+    /// The columns of x not in x_next, and of x_next not in x.
+    left: Vec<u32>,
+    entered: Vec<u32>,
     active_now: usize,
     observation: Vec<f64>,
     step: u64,
@@ -235,6 +239,8 @@ impl Horde {
         self.evaluate_signals(observation, r.terminal, r.taken)?;
         t.x.clone_from(&self.stream.cols);
         t.x_next.clone_from(&self.stream.cols_next);
+        t.left.clone_from(&self.stream.cols_left);
+        t.entered.clone_from(&self.stream.cols_entered);
         t.active_now = self.stream.x.len();
         t.observation.clear();
         t.observation.extend_from_slice(observation);
@@ -292,6 +298,11 @@ impl Horde {
                     let input = StepInput {
                         x: &t.x,
                         x_next: &t.x_next,
+                        change: Some(Change {
+                            x: &t.x,
+                            left: &t.left,
+                            entered: &t.entered,
+                        }),
                         active_now: t.active_now,
                         observation: &t.observation,
                         step: t.step,

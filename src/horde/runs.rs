@@ -21,7 +21,10 @@
 //!
 //! kept per demon as columns enter and leave, that sum is T + |x_{t+1}| Q - B:
 //! O(|x_t Δ x_{t+1}| d) for the step instead of O(m d). On nexting 86 of the
-//! 457 active columns enter at a step.
+//! 457 active columns enter at a step. Which columns leave and enter is
+//! found once a step for every block ([`changes`]); a block reads the marks
+//! of those columns only, unless a run ends for its age or a column was
+//! settled on its own since, when it marks the whole of x.
 //!
 //! A direct group whose trace is x_t itself (gamma or lambda 0) writes
 //! x_t after summing x_{t+1}: its runs move to x_{t+1} in pass 1 and the
@@ -63,6 +66,9 @@ pub(crate) struct Runs {
     snaps: Vec<f64>,
     /// Snapshots taken since the last flush: the next is at `taken % SNAPSHOTS`.
     taken: u64,
+    /// A column of `cols` was settled on its own since the last pass 1 (its
+    /// run begins again when it stays in x).
+    gaps: bool,
     /// Columns entering at this step (reused buffer), and how many entered with those of `lazy`.
     entering: Vec<u32>,
     entered: usize,
@@ -85,6 +91,40 @@ const _: () = assert!(
     SNAPSHOTS < NEXT as usize,
     "a snapshot's mark k + 1 fits below NEXT"
 );
+
+/// The columns that leave and enter x at a step, sorted: `left` = x_t minus
+/// x_{t+1} and `entered` = x_{t+1} minus x_t, for x_t = `x`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Change<'a> {
+    pub x: &'a [u32],
+    pub left: &'a [u32],
+    pub entered: &'a [u32],
+}
+
+/// Writes `left` = x minus y and `entered` = y minus x, of two sorted lists.
+pub(crate) fn changes(x: &[u32], y: &[u32], left: &mut Vec<u32>, entered: &mut Vec<u32>) {
+    left.clear();
+    entered.clear();
+    let (mut a, mut b) = (0, 0);
+    while a < x.len() && b < y.len() {
+        match x[a].cmp(&y[b]) {
+            std::cmp::Ordering::Less => {
+                left.push(x[a]);
+                a += 1;
+            }
+            std::cmp::Ordering::Greater => {
+                entered.push(y[b]);
+                b += 1;
+            }
+            std::cmp::Ordering::Equal => {
+                a += 1;
+                b += 1;
+            }
+        }
+    }
+    left.extend_from_slice(&x[a..]);
+    entered.extend_from_slice(&y[b..]);
+}
 
 /// What a checkpoint keeps of a block's runs (empty when none are open).
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -157,6 +197,7 @@ impl Runs {
     pub fn settle(&mut self, w: &mut [f32], j: u32) {
         if self.slot.get(j as usize).is_some_and(|&k| k != 0) {
             self.end(w, j);
+            self.gaps = true;
         }
     }
 
@@ -271,12 +312,16 @@ impl Runs {
     /// x_{t+1} to this step's `x` (the leaving columns written, the
     /// entering ones read, those of `lazy` first brought into the open epoch
     /// from the rows `r`, checked if `bad`) and `acc` gets the sum of x's
-    /// true weights. No column of `lazy` may be in a run.
+    /// true weights. No column of `lazy` may be in a run. With the step's
+    /// `change` from the runs' columns to `x`, a step whose every staying
+    /// column stays in its run reads the marks of the changed columns only.
+    #[allow(clippy::too_many_arguments)]
     pub fn pass1(
         &mut self,
         w: &mut [f32],
         stride: usize,
         x: &[u32],
+        change: Option<Change<'_>>,
         acc: &mut [f64],
         (lazy, r, bad): (&Folds, &[f64], Option<&mut [u32]>),
         direct: bool,
@@ -289,31 +334,47 @@ impl Runs {
         } else {
             0
         };
-        for &j in x {
-            self.slot[j as usize] |= NEXT;
-        }
         for bucket in &mut self.leaving {
             bucket.clear();
         }
         self.aged.clear();
-        for &j in &self.cols {
-            let s = &mut self.slot[j as usize];
-            let run = *s & !NEXT;
-            let stays = *s & NEXT != 0;
-            if run != 0 && stays && run == aged && direct {
-                // Its run takes this step's write through Q first (pass2_direct).
-                self.aged.push(j);
-            } else if run != 0 && (!stays || run == aged) {
-                self.leaving[run as usize - 1].push(j);
-                *s &= NEXT;
+        self.entering.clear();
+        // No run in x ends for its age and none was settled: the runs of
+        // the columns that leave end, those of the columns that enter (lazy
+        // ones among them) begin: the same lists, in the same order, as the
+        // marks over x give.
+        let change = change.filter(|c| aged == 0 && !self.gaps && self.cols == c.x);
+        if let Some(c) = change {
+            for &j in c.left {
+                let s = std::mem::take(&mut self.slot[j as usize]);
+                if s != 0 {
+                    self.leaving[s as usize - 1].push(j);
+                }
+            }
+        } else {
+            for &j in x {
+                self.slot[j as usize] |= NEXT;
+            }
+            for &j in &self.cols {
+                let s = &mut self.slot[j as usize];
+                let run = *s & !NEXT;
+                let stays = *s & NEXT != 0;
+                if run != 0 && stays && run == aged && direct {
+                    // Its run takes this step's write through Q first (pass2_direct).
+                    self.aged.push(j);
+                } else if run != 0 && (!stays || run == aged) {
+                    self.leaving[run as usize - 1].push(j);
+                    *s &= NEXT;
+                }
             }
         }
         self.settle_leaving(w);
         for &j in &lazy.cols {
             self.slot[j as usize] = (k + 1) | NEXT;
         }
-        self.entering.clear();
-        for &j in x {
+        // Without marks, every column of lazy enters.
+        let entering = change.map_or(x, |c| c.entered);
+        for &j in entering {
             let s = &mut self.slot[j as usize];
             *s &= !NEXT;
             if *s == 0 {
@@ -321,6 +382,7 @@ impl Runs {
                 self.entering.push(j);
             }
         }
+        self.gaps = false;
         if !self.entering.is_empty() || !lazy.cols.is_empty() {
             // Entering columns: T += U_j, B += Q.
             let n = (self.entering.len() + lazy.cols.len()) as f64;
@@ -413,6 +475,7 @@ impl Runs {
         for &j in x {
             self.slot[j as usize] = 1;
         }
+        self.gaps = false;
         for v in [&mut self.q, &mut self.q_prev, &mut self.b] {
             v.iter_mut().for_each(|v| *v = 0.0);
         }
@@ -500,6 +563,7 @@ impl Runs {
         for (&j, &k) in s.cols.iter().zip(&s.slots) {
             self.slot[j as usize] = k as u8;
         }
+        self.gaps = s.slots.contains(&0);
         if s.cols.is_empty() {
             self.taken = 0;
             return;
@@ -526,6 +590,10 @@ mod tests {
 
     /// The next active set: each column stays with probability 0.93 (runs
     /// far longer than [`SNAPSHOTS`] steps), the rest drawn anew, sorted.
+    fn bits<T: Copy + Into<f64>>(v: &[T]) -> Vec<u64> {
+        v.iter().map(|&v| v.into().to_bits()).collect()
+    }
+
     fn next_x(rng: &mut Xoshiro256PlusPlus, x: &[u32]) -> Vec<u32> {
         let mut next: Vec<u32> = x
             .iter()
@@ -544,7 +612,9 @@ mod tests {
 
     /// The runs' weights (stored plus waiting) and sums against plain f64
     /// weights updated column by column, over 600 steps with runs of every
-    /// length, columns settled alone, lanes settled alone and flushes.
+    /// length, columns settled alone, lanes settled alone and flushes; a
+    /// deferred block's runs given each step's changed columns against a
+    /// twin that marks x instead, to the bit.
     #[test]
     fn runs_hold_the_weights_and_sums_of_the_plain_updates() {
         for direct in [false, true] {
@@ -559,8 +629,10 @@ mod tests {
                 .for_each(|(p, &w)| *p = f64::from(w));
             let mut runs = Runs::default();
             let (none, mut acc) = (Folds::default(), vec![0.0; LANES]);
+            let (mut marks, mut w_marks, mut acc_marks) = (Runs::default(), w.clone(), acc.clone());
+            let (mut left, mut entered, mut last) = (Vec::new(), Vec::new(), Vec::new());
             let mut x = next_x(&mut rng, &[]);
-            let mut wrapped = false;
+            let (mut wrapped, mut changed_only) = (false, 0);
             for step in 0..600 {
                 let x_next = next_x(&mut rng, &x);
                 let a: f32 = rng.random_range(-2.0..2.0);
@@ -570,11 +642,35 @@ mod tests {
                 if direct {
                     if !runs.hold(&x) {
                         runs.flush(&mut w);
-                        runs.pass1(&mut w, LANES, &x, &mut acc, (&none, &[], None), false);
+                        let none = (&none, &[][..], None);
+                        runs.pass1(&mut w, LANES, &x, None, &mut acc, none, false);
                     }
-                    runs.pass1(&mut w, LANES, &x_next, &mut acc, (&none, &[], None), true);
+                    let none = (&none, &[][..], None);
+                    runs.pass1(&mut w, LANES, &x_next, None, &mut acc, none, true);
                 } else {
-                    runs.pass1(&mut w, LANES, &x, &mut acc, (&none, &[], None), false);
+                    changes(&last, &x, &mut left, &mut entered);
+                    let change = Change {
+                        x: &last,
+                        left: &left,
+                        entered: &entered,
+                    };
+                    changed_only += usize::from(
+                        runs.taken < SNAPSHOTS as u64 && !runs.gaps && runs.cols == last,
+                    );
+                    let nothing = (&none, &[][..], None);
+                    runs.pass1(&mut w, LANES, &x, Some(change), &mut acc, nothing, false);
+                    let nothing = (&none, &[][..], None);
+                    marks.pass1(
+                        &mut w_marks,
+                        LANES,
+                        &x,
+                        None,
+                        &mut acc_marks,
+                        nothing,
+                        false,
+                    );
+                    assert_eq!(bits(&w), bits(&w_marks), "step {step}");
+                    assert_eq!(bits(&acc), bits(&acc_marks), "step {step}");
                 }
                 for (i, &got) in acc.iter().enumerate() {
                     let want: f64 = sum_over
@@ -597,12 +693,22 @@ mod tests {
                 } else {
                     let s: Vec<f64> = v.iter().map(|&v| f64::from(v)).collect();
                     runs.pass2(a, &s);
+                    marks.pass2(a, &s);
                 }
                 wrapped |= runs.taken > SNAPSHOTS as u64;
                 match step % 150 {
-                    17 => runs.settle(&mut w, x_next[0]),
-                    29 => runs.settle_lane(&mut w, step % LANES, f32::MAX),
-                    131 => runs.flush(&mut w),
+                    17 => {
+                        runs.settle(&mut w, x_next[0]);
+                        marks.settle(&mut w_marks, x_next[0]);
+                    }
+                    29 => {
+                        runs.settle_lane(&mut w, step % LANES, f32::MAX);
+                        marks.settle_lane(&mut w_marks, step % LANES, f32::MAX);
+                    }
+                    131 => {
+                        runs.flush(&mut w);
+                        marks.flush(&mut w_marks);
+                    }
                     _ => {}
                 }
                 for j in 0..FEATURES {
@@ -615,9 +721,13 @@ mod tests {
                         );
                     }
                 }
-                x = x_next;
+                last = std::mem::replace(&mut x, x_next);
             }
             assert!(wrapped, "the snapshots never wrapped");
+            assert!(
+                direct || changed_only > 100,
+                "{changed_only} steps read the changes only"
+            );
         }
     }
 }

@@ -4,6 +4,7 @@
 
 use std::sync::atomic::Ordering::Relaxed;
 
+use super::runs::Change;
 use super::*;
 
 impl Horde {
@@ -239,6 +240,11 @@ impl Horde {
         let input = StepInput {
             x: cols,
             x_next: cols_next,
+            change: Some(Change {
+                x: cols,
+                left: &self.stream.cols_left,
+                entered: &self.stream.cols_entered,
+            }),
             active_now: self.stream.x.len(),
             observation,
             step: self.steps,

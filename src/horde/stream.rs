@@ -18,6 +18,9 @@ pub(crate) struct FeatureStream {
     /// x_t and x_{t+1} as sorted weight columns: what the groups read and write.
     pub cols: Vec<u32>,
     pub cols_next: Vec<u32>,
+    /// The columns of x_t not in x_{t+1}, and of x_{t+1} not in x_t (sorted).
+    pub cols_left: Vec<u32>,
+    pub cols_entered: Vec<u32>,
 }
 
 impl FeatureStream {
@@ -33,6 +36,8 @@ impl FeatureStream {
             order,
             cols: Vec::with_capacity(cap),
             cols_next: Vec::with_capacity(cap),
+            cols_left: Vec::with_capacity(cap),
+            cols_entered: Vec::with_capacity(cap),
         }
     }
 
@@ -110,6 +115,8 @@ impl FeatureStream {
             ));
         }
         Self::columns(self.order.as_deref(), &self.x_next, &mut self.cols_next);
+        let (left, entered) = (&mut self.cols_left, &mut self.cols_entered);
+        super::runs::changes(&self.cols, &self.cols_next, left, entered);
         Ok(())
     }
 

@@ -150,7 +150,7 @@ pub struct BenchReport {
     /// others (with `one_thread_too`).
     pub one_thread: Option<OneThread>,
     /// The same stream learned as a recording, in chunks of
-    /// [`CHUNK_STEPS`](crate::horde::CHUNK_STEPS), timed in blocks between the
+    /// [`crate::horde::CHUNK_STEPS`], timed in blocks between the
     /// others (with `recorded`).
     pub recorded: Option<RecordedSteps>,
 }

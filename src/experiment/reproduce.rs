@@ -62,7 +62,9 @@ pub struct ReproduceOptions {
     /// step again when the run first builds it and pick its count again if
     /// it is off by more than 5%.
     pub recheck: bool,
-    /// Hold each load's step at its target between a trial's rounds ([`Hold`]).
+    /// Hold each load's step at its target between a trial's rounds (the
+    /// horde rebuilt at another count when the median step of the latest
+    /// rounds' episodes asks for one).
     pub hold: bool,
 }
 

@@ -239,8 +239,11 @@ impl Horde {
         self.evaluate_signals(observation, r.terminal, r.taken)?;
         t.x.clone_from(&self.stream.cols);
         t.x_next.clone_from(&self.stream.cols_next);
-        t.left.clone_from(&self.stream.cols_left);
-        t.entered.clone_from(&self.stream.cols_entered);
+        if self.has_deferred() {
+            self.stream.find_changes();
+            t.left.clone_from(&self.stream.cols_left);
+            t.entered.clone_from(&self.stream.cols_entered);
+        }
         t.active_now = self.stream.x.len();
         t.observation.clear();
         t.observation.extend_from_slice(observation);
@@ -298,7 +301,7 @@ impl Horde {
                     let input = StepInput {
                         x: &t.x,
                         x_next: &t.x_next,
-                        change: Some(Change {
+                        change: deferred.then_some(Change {
                             x: &t.x,
                             left: &t.left,
                             entered: &t.entered,

@@ -4,7 +4,6 @@
 
 use std::sync::atomic::Ordering::Relaxed;
 
-use super::runs::Change;
 use super::*;
 
 impl Horde {
@@ -235,16 +234,17 @@ impl Horde {
         between: Option<&mut dyn FnMut()>,
         phases: Option<&StepPhases>,
     ) {
+        // Only a deferred group's runs read which columns change.
+        let deferred = self.has_deferred();
+        if deferred {
+            self.stream.find_changes();
+        }
         // The groups work in weight columns; user demons see feature indices.
         let (cols, cols_next) = (&self.stream.cols, &self.stream.cols_next);
         let input = StepInput {
             x: cols,
             x_next: cols_next,
-            change: Some(Change {
-                x: cols,
-                left: &self.stream.cols_left,
-                entered: &self.stream.cols_entered,
-            }),
+            change: deferred.then(|| self.stream.change()),
             active_now: self.stream.x.len(),
             observation,
             step: self.steps,

@@ -1,5 +1,6 @@
 //! The feature stream a horde learns from: checks each observation, then codes it.
 
+use super::runs::{Change, changes};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 
@@ -115,9 +116,23 @@ impl FeatureStream {
             ));
         }
         Self::columns(self.order.as_deref(), &self.x_next, &mut self.cols_next);
-        let (left, entered) = (&mut self.cols_left, &mut self.cols_entered);
-        super::runs::changes(&self.cols, &self.cols_next, left, entered);
         Ok(())
+    }
+
+    /// Finds the columns that leave and enter between x_t and x_{t+1}
+    /// (after [`next`](Self::next)): [`change`](Self::change) holds them.
+    pub fn find_changes(&mut self) {
+        let (left, entered) = (&mut self.cols_left, &mut self.cols_entered);
+        changes(&self.cols, &self.cols_next, left, entered);
+    }
+
+    /// The change [`find_changes`](Self::find_changes) found.
+    pub fn change(&self) -> Change<'_> {
+        Change {
+            x: &self.cols,
+            left: &self.cols_left,
+            entered: &self.cols_entered,
+        }
     }
 
     /// Makes x_{t+1} (and its observation) the current features.

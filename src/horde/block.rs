@@ -933,7 +933,7 @@ impl Block {
     /// holds: W_j - U_j = c_j S_i in the open epoch, c_j (R'_{k_j} + π(k_j) S_i)
     /// for a column of a closed epoch (which also holds its share of the open one).
     pub fn deferred_share(&self, tr: &EpochTrace, j: usize, i: usize) -> f64 {
-        let Entry { coef: c, epoch: k } = tr.entries[j];
+        let Entry { coef: c, epoch: k } = tr.entry(j);
         if c == 0.0 {
             0.0
         } else if k == tr.cur {
@@ -950,7 +950,7 @@ impl Block {
     fn materialize(&mut self, i: usize, tr: &EpochTrace) {
         let stride = self.stride;
         self.runs.settle_lane(&mut self.w, i, kernels::WEIGHT_LIMIT);
-        for j in 0..tr.entries.len() {
+        for j in 0..tr.features() {
             let share = self.deferred_share(tr, j, i);
             if share == 0.0 {
                 continue;

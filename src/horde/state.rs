@@ -11,7 +11,7 @@ use std::borrow::Cow;
 use super::block::Block;
 use super::group::Group;
 use super::runs::{Runs, RunsState};
-use super::trace::{Entry, MAX_CLOSED, Shared, slot};
+use super::trace::{MAX_CLOSED, Shared, slot};
 use crate::checkpoint::{Reader, Writer};
 use crate::error::Result;
 
@@ -72,12 +72,12 @@ impl Group {
                 0..0,
             ),
             Shared::Deferred { epochs: tr, .. } => {
-                let support = (0..tr.entries.len()).filter(|&j| tr.entries[j].coef != 0.0);
+                let support = || tr.entries().enumerate().filter(|(_, e)| e.coef != 0.0);
                 (
                     GroupState {
-                        idx: support.clone().map(|j| j as u32).collect(),
-                        val: support.clone().map(|j| tr.entries[j].coef).collect(),
-                        epoch: support.map(|j| tr.entries[j].epoch).collect(),
+                        idx: support().map(|(j, _)| j as u32).collect(),
+                        val: support().map(|(_, e)| e.coef).collect(),
+                        epoch: support().map(|(_, e)| e.epoch).collect(),
                         scale: tr.scale,
                         alpha_t: self.alpha_t,
                         cur: tr.cur,
@@ -152,17 +152,7 @@ impl Group {
         self.alpha_t = state.alpha_t;
         let closed = match &mut self.trace {
             Shared::Deferred { epochs: tr, .. } => {
-                let untouched = Entry {
-                    coef: 0.0,
-                    epoch: state.cur,
-                };
-                tr.entries.iter_mut().for_each(|e| *e = untouched);
-                for ((&j, &coef), &epoch) in
-                    state.idx.iter().zip(state.val.iter()).zip(&state.epoch)
-                {
-                    tr.entries[j as usize] = Entry { coef, epoch };
-                }
-                tr.cur = state.cur;
+                tr.load(&state.idx, &state.val, &state.epoch, state.cur);
                 tr.oldest = state.oldest;
                 for (k, &pi) in (state.oldest..=state.cur).zip(&state.pi) {
                     tr.pi[slot(k) as usize] = pi;

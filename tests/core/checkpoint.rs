@@ -34,6 +34,8 @@ fn bits(h: &Horde) -> Vec<u64> {
 }
 
 /// 900 nexting demons: six blocks of 150, their columns padded to 160 lanes.
+/// The horde that resumes has learned on another stream first: loading
+/// replaces all it held.
 #[test]
 fn resuming_from_a_checkpoint_continues_bit_identically() {
     let path = dir("resume").join("horde.ckpt");
@@ -48,6 +50,11 @@ fn resuming_from_a_checkpoint_continues_bit_identically() {
         }
     }
     let mut resumed = nexting(900);
+    let mut other = Sensors::new(4);
+    resumed.start(other.step()).unwrap();
+    for _ in 0..60 {
+        resumed.step(other.step(), false).unwrap();
+    }
     resumed.load_checkpoint(&path).unwrap();
     assert_eq!(resumed.steps(), 200);
     for (t, o) in obs.iter().enumerate().skip(201) {

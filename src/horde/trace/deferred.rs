@@ -18,12 +18,14 @@
 //! a column is brought into the open epoch (U_j += c_j R'_{k_j}, c_j *=
 //! π(k_j, now)) when it is next active, which the step touches anyway. Only
 //! columns idle for [`EPOCHS`]/2 epochs are ever folded on their own.
+//!
+//! The columns of the last x_{t+1} keep their c_j in a list of their own, in
+//! x's order, while they stay active: a step reads the entries of the
+//! columns entering x and writes those of the columns leaving it (on nexting
+//! 86 of 457 at a step), the same values in the same order as if it read and
+//! wrote every entry of x.
 
 use super::{Advance, Plan, TraceRule, merge_cols};
-use crate::horde::kernels::prefetch_column;
-
-/// Columns of x_{t+1} ahead of the one planned whose trace entries are fetched.
-const PREFETCH_AHEAD: usize = 16;
 
 /// Epochs a deferred group keeps at most; when the ring is nearly full, the
 /// columns idle since the older half are folded into U.
@@ -47,8 +49,16 @@ pub(crate) struct Entry {
 /// The deferred trace: e_j = P c_j π(k_j) (see the module docs), kept dense.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct EpochTrace {
-    /// Every column's entry.
-    pub entries: Vec<Entry>,
+    /// Every column's entry, but for the columns in `live`.
+    entries: Vec<Entry>,
+    /// The last planned x_{t+1} (sorted) and its columns' coefficients, all
+    /// in the open epoch: a column active at consecutive steps keeps its c_j
+    /// here, in x's order, and its entry is read when it enters and written
+    /// when it leaves, not at every step.
+    live: Vec<u32>,
+    live_coef: Vec<f64>,
+    /// The next step's `live_coef` (a reused buffer).
+    next_coef: Vec<f64>,
     /// The open epoch.
     pub cur: u64,
     /// No coefficient is in an epoch older than this.
@@ -67,6 +77,9 @@ impl EpochTrace {
     pub fn new(features: usize) -> Self {
         EpochTrace {
             entries: vec![Entry::default(); features],
+            live: Vec::new(),
+            live_coef: Vec::new(),
+            next_coef: Vec::new(),
             cur: 0,
             oldest: 0,
             pi: vec![1.0; EPOCHS as usize],
@@ -94,7 +107,7 @@ impl EpochTrace {
     /// Brings column j into the open epoch; if it carries deferred weight,
     /// records (j, c_j, slot of k_j) for the blocks' U_j += c_j R'_{k_j}.
     #[inline]
-    pub fn catch_up(&mut self, j: u32, out: &mut Folds) {
+    fn catch_up(&mut self, j: u32, out: &mut Folds) {
         let Entry { coef: c, epoch: k } = self.entries[j as usize];
         if k == self.cur {
             return;
@@ -113,10 +126,104 @@ impl EpochTrace {
 
     /// Nonzero entries of e.
     pub fn nnz(&self) -> usize {
-        self.entries
-            .iter()
+        self.entries()
             .filter(|e| e.coef != 0.0 && self.pi(e.epoch) != 0.0)
             .count()
+    }
+
+    /// Column j's entry.
+    pub fn entry(&self, j: usize) -> Entry {
+        match self.live.binary_search(&(j as u32)) {
+            Ok(n) => Entry {
+                coef: self.live_coef[n],
+                epoch: self.cur,
+            },
+            _ => self.entries[j],
+        }
+    }
+
+    /// Every column's entry, in column order.
+    pub fn entries(&self) -> impl Iterator<Item = Entry> + '_ {
+        let mut live = self.live.iter().zip(&self.live_coef).peekable();
+        self.entries.iter().enumerate().map(move |(j, &e)| {
+            match live.next_if(|&(&l, _)| l as usize == j) {
+                Some((_, &coef)) => Entry {
+                    coef,
+                    epoch: self.cur,
+                },
+                None => e,
+            }
+        })
+    }
+
+    /// Columns of the trace.
+    pub fn features(&self) -> usize {
+        self.entries.len()
+    }
+
+    /// Takes a saved trace over: every column off it in epoch `cur` but
+    /// those of `idx` (coefficients `coef`, epochs `epoch`).
+    pub fn load(&mut self, idx: &[u32], coef: &[f64], epoch: &[u64], cur: u64) {
+        self.live.clear();
+        self.live_coef.clear();
+        self.entries.iter_mut().for_each(|e| {
+            *e = Entry {
+                coef: 0.0,
+                epoch: cur,
+            }
+        });
+        for ((&j, &coef), &epoch) in idx.iter().zip(coef).zip(epoch) {
+            self.entries[j as usize] = Entry { coef, epoch };
+        }
+        self.cur = cur;
+    }
+
+    /// Writes the live columns' coefficients back into their entries.
+    fn flush_live(&mut self) {
+        for (&j, &coef) in self.live.iter().zip(&self.live_coef) {
+            self.entries[j as usize] = Entry {
+                coef,
+                epoch: self.cur,
+            };
+        }
+        self.live.clear();
+        self.live_coef.clear();
+    }
+
+    /// Brings x_{t+1}'s columns into the open epoch and makes them the live
+    /// ones, their coefficients in `live_coef` (in x_{t+1}'s order): a live
+    /// column that stays keeps its c_j, one that leaves is written back, one
+    /// that enters is caught up. Returns x̂ = sum of their c_j.
+    fn enter(&mut self, x_next: &[u32], lazy: &mut Folds) -> f64 {
+        let mut x_hat = 0.0;
+        let mut next = std::mem::take(&mut self.next_coef);
+        next.clear();
+        let (mut p, cur) = (0, self.cur);
+        for &j in x_next {
+            while let Some(&l) = self.live.get(p).filter(|&&l| l < j) {
+                self.entries[l as usize] = Entry {
+                    coef: self.live_coef[p],
+                    epoch: cur,
+                };
+                p += 1;
+            }
+            let c = if self.live.get(p) == Some(&j) {
+                p += 1;
+                self.live_coef[p - 1]
+            } else {
+                self.catch_up(j, lazy);
+                self.entries[j as usize].coef
+            };
+            x_hat += c;
+            next.push(c);
+        }
+        for (&l, &coef) in self.live[p..].iter().zip(&self.live_coef[p..]) {
+            self.entries[l as usize] = Entry { coef, epoch: cur };
+        }
+        self.live.clear();
+        self.live.extend_from_slice(x_next);
+        self.next_coef = std::mem::replace(&mut self.live_coef, next);
+        x_hat
     }
 
     /// The trace of an episode's start, `add` on every feature of x_0. The
@@ -135,6 +242,7 @@ impl EpochTrace {
     ) {
         evict.clear();
         lazy.clear();
+        self.flush_live();
         self.make_room(evict);
         self.close(0.0, cut);
         self.scale = 1.0;
@@ -150,6 +258,7 @@ impl EpochTrace {
         if self.cur - self.oldest + 2 <= MAX_CLOSED {
             return;
         }
+        self.flush_live();
         let keep = self.cur - EPOCHS / 2;
         for j in 0..self.entries.len() {
             if self.entries[j].epoch < keep {
@@ -206,6 +315,7 @@ impl Advance<'_> {
         tr.make_room(&mut plan.evict);
         let mut p = tr.scale;
         if sig.rho == 0.0 {
+            tr.flush_live();
             tr.close(0.0, &mut plan.cut);
             tr.scale = 1.0;
             p = 0.0;
@@ -213,15 +323,7 @@ impl Advance<'_> {
             tr.scale *= sig.rho;
             p = tr.scale;
         }
-        let mut x_hat = 0.0;
-        for (n, &j) in x_next.iter().enumerate() {
-            // The trace's entries lie far apart, often beyond the core's caches.
-            if let Some(&ahead) = x_next.get(n + PREFETCH_AHEAD) {
-                prefetch_column(&tr.entries, 1, ahead);
-            }
-            tr.catch_up(j, &mut plan.lazy);
-            x_hat += tr.entries[j as usize].coef;
-        }
+        let x_hat = tr.enter(x_next, &mut plan.lazy);
         plan.p = p;
         plan.x_hat = x_hat;
         plan.ex = p * x_hat;
@@ -233,33 +335,33 @@ impl Advance<'_> {
             // Pass 2 folds x_{t+1} (U += ê ⊗ S) and the epoch closes; x_{t+1}
             // starts the next one holding e_{t+1} itself (P = 1).
             plan.fold_cols.extend_from_slice(x_next);
-            plan.fold_a
-                .extend(x_next.iter().map(|&j| tr.entries[j as usize].coef));
+            plan.fold_a.extend_from_slice(&tr.live_coef);
             if self.rule == TraceRule::Dutch {
                 plan.cols.extend_from_slice(x);
                 plan.a.resize(x.len(), 0.0);
                 plan.b.resize(x.len(), 1.0);
             }
+            // The live columns are in the open epoch, the new one after this.
             tr.close(p_next, &mut plan.close);
-            for &j in x_next {
-                let e = &mut tr.entries[j as usize];
-                let d = e.coef * p_next;
-                *e = Entry {
-                    coef: d + increment(d),
-                    epoch: tr.cur,
-                };
+            for c in &mut tr.live_coef {
+                let d = *c * p_next;
+                *c = d + increment(d);
             }
             tr.scale = 1.0;
         } else {
             // ê_j += Δ_j on x_{t+1}; W stays fixed if U_j -= Δ_j S there.
             plan.scratch.clear();
             // Accumulating and dutch increments are the same on every column.
-            let same = (self.rule != TraceRule::Replacing).then(|| increment(0.0) / p_next);
-            for &j in x_next {
-                let c = &mut tr.entries[j as usize].coef;
-                let delta = same.unwrap_or_else(|| increment(p_next * *c) / p_next);
-                plan.scratch.push(-delta as f32);
-                *c += delta;
+            if self.rule == TraceRule::Replacing {
+                for c in &mut tr.live_coef {
+                    let delta = increment(p_next * *c) / p_next;
+                    plan.scratch.push(-delta as f32);
+                    *c += delta;
+                }
+            } else {
+                let delta = increment(0.0) / p_next;
+                plan.scratch.resize(x_next.len(), -delta as f32);
+                tr.live_coef.iter_mut().for_each(|c| *c += delta);
             }
             tr.scale = p_next;
             if self.rule == TraceRule::Dutch {

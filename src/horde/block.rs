@@ -717,8 +717,9 @@ impl Block {
                 .pass1(w, stride, input.x, None, &mut self.acc, none, false);
         }
         let none = (&plan.lazy, &self.r[..], None);
+        let change = input.change;
         self.runs
-            .pass1(w, stride, input.x_next, None, &mut self.acc, none, true);
+            .pass1(w, stride, input.x_next, change, &mut self.acc, none, true);
         input.lap(&mut clock, |p| &p.pass1);
         let k = LaneStep::new(plan, view.sig.gamma, input.ude_rate, false, false);
         let (a_max, _, _) = self.learn(k, input);

@@ -237,11 +237,6 @@ impl Horde {
         self.parallel && !self.single_threaded
     }
 
-    /// Whether a group holds a deferred trace (whose runs read each step's change).
-    fn has_deferred(&self) -> bool {
-        self.groups.iter().any(|g| g.trace.epochs().is_some())
-    }
-
     /// Faults every page of the weights in (a write to each), so that the
     /// first step over features not yet seen pays no page faults: timing
     /// experiments start here from equally resident weights.

@@ -239,7 +239,7 @@ impl Horde {
         self.evaluate_signals(observation, r.terminal, r.taken)?;
         t.x.clone_from(&self.stream.cols);
         t.x_next.clone_from(&self.stream.cols_next);
-        if self.has_deferred() {
+        if !self.groups.is_empty() {
             self.stream.find_changes();
             t.left.clone_from(&self.stream.cols_left);
             t.entered.clone_from(&self.stream.cols_entered);
@@ -301,7 +301,7 @@ impl Horde {
                     let input = StepInput {
                         x: &t.x,
                         x_next: &t.x_next,
-                        change: deferred.then_some(Change {
+                        change: Some(Change {
                             x: &t.x,
                             left: &t.left,
                             entered: &t.entered,

@@ -74,6 +74,9 @@ pub(crate) struct Runs {
     entered: usize,
     /// A direct step's runs that reach the snapshots' age while staying in x.
     aged: Vec<u32>,
+    /// The columns whose runs began at snapshot k, sorted (some may have
+    /// left since, or begun again): a direct step finds its aged runs there.
+    began: Vec<Vec<u32>>,
     /// The columns leaving runs at this step, by snapshot (reused buffers).
     leaving: Vec<Vec<u32>>,
     /// Q - Q_k as f32 for one snapshot k (reused buffer).
@@ -99,6 +102,23 @@ pub(crate) struct Change<'a> {
     pub x: &'a [u32],
     pub left: &'a [u32],
     pub entered: &'a [u32],
+}
+
+/// Writes into `out` the sorted union of two sorted lists with nothing in common.
+fn merge(a: &[u32], b: &[u32], out: &mut Vec<u32>) {
+    out.clear();
+    let (mut i, mut k) = (0, 0);
+    while i < a.len() && k < b.len() {
+        if a[i] < b[k] {
+            out.push(a[i]);
+            i += 1;
+        } else {
+            out.push(b[k]);
+            k += 1;
+        }
+    }
+    out.extend_from_slice(&a[i..]);
+    out.extend_from_slice(&b[k..]);
 }
 
 /// Writes `left` = x minus y and `entered` = y minus x, of two sorted lists.
@@ -161,6 +181,7 @@ impl Runs {
             self.q_prev = vec![0.0; stride];
             self.snaps = vec![0.0; SNAPSHOTS * stride];
             self.leaving = vec![Vec::new(); SNAPSHOTS];
+            self.began = vec![Vec::new(); SNAPSHOTS];
             self.d = vec![0.0; stride];
         }
     }
@@ -339,17 +360,25 @@ impl Runs {
         }
         self.aged.clear();
         self.entering.clear();
-        // No run in x ends for its age and none was settled: the runs of
-        // the columns that leave end, those of the columns that enter (lazy
-        // ones among them) begin: the same lists, in the same order, as the
-        // marks over x give.
-        let change = change.filter(|c| aged == 0 && !self.gaps && self.cols == c.x);
+        // No run was settled and none in x ends for its age (in a direct
+        // step, those that do take its write first, found where they began):
+        // the runs of the columns that leave end, those of the columns that
+        // enter (lazy ones among them) begin: the same lists, in the same
+        // order, as the marks over x give.
+        let change = change.filter(|c| (aged == 0 || direct) && !self.gaps && self.cols == c.x);
         if let Some(c) = change {
             for &j in c.left {
                 let s = std::mem::take(&mut self.slot[j as usize]);
                 if s != 0 {
                     self.leaving[s as usize - 1].push(j);
                 }
+            }
+            if aged != 0 {
+                let slot = &self.slot;
+                let staying = self.began[aged as usize - 1]
+                    .iter()
+                    .filter(|&&j| slot[j as usize] == aged);
+                self.aged.extend(staying);
             }
         } else {
             for &j in x {
@@ -399,6 +428,8 @@ impl Runs {
         self.entered = self.entering.len() + lazy.cols.len();
         if self.entered > 0 || !self.aged.is_empty() {
             self.taken += 1;
+            let began = &mut self.began[k as usize];
+            merge(&self.entering, &lazy.cols, began);
         }
         self.cols.clear();
         self.cols.extend_from_slice(x);
@@ -440,6 +471,10 @@ impl Runs {
                 self.end(w, j);
                 self.slot[j as usize] = k as u8 + 1;
             }
+            if !self.aged.is_empty() {
+                let entered = std::mem::take(&mut self.began[k]);
+                merge(&entered, &self.aged, &mut self.began[k]);
+            }
             self.snaps[k * stride..][..stride].copy_from_slice(&self.q);
             let n = self.aged.len() as f64;
             for (b, &q) in self.b.iter_mut().zip(&self.q) {
@@ -475,6 +510,7 @@ impl Runs {
         for &j in x {
             self.slot[j as usize] = 1;
         }
+        self.began[0].clone_from(&self.cols);
         self.gaps = false;
         for v in [&mut self.q, &mut self.q_prev, &mut self.b] {
             v.iter_mut().for_each(|v| *v = 0.0);
@@ -560,8 +596,12 @@ impl Runs {
             v.iter_mut().for_each(|v| *v = 0.0);
         }
         self.cols.clone_from(&s.cols);
+        self.began.iter_mut().for_each(Vec::clear);
         for (&j, &k) in s.cols.iter().zip(&s.slots) {
             self.slot[j as usize] = k as u8;
+            if k != 0 {
+                self.began[k as usize - 1].push(j);
+            }
         }
         self.gaps = s.slots.contains(&0);
         if s.cols.is_empty() {
@@ -588,18 +628,23 @@ mod tests {
     const FEATURES: usize = 40;
     const LANES: usize = 19;
 
-    /// The next active set: each column stays with probability 0.93 (runs
-    /// far longer than [`SNAPSHOTS`] steps), the rest drawn anew, sorted.
     fn bits<T: Copy + Into<f64>>(v: &[T]) -> Vec<u64> {
         v.iter().map(|&v| v.into().to_bits()).collect()
     }
 
+    /// The next active set: each column stays with probability 0.93 (runs
+    /// far longer than [`SNAPSHOTS`] steps), the rest drawn anew, sorted.
     fn next_x(rng: &mut Xoshiro256PlusPlus, x: &[u32]) -> Vec<u32> {
+        // Column 0 is always active (a bias feature): its runs reach the
+        // snapshots' age.
         let mut next: Vec<u32> = x
             .iter()
             .copied()
-            .filter(|_| rng.random_range(0.0..1.0) < 0.93)
+            .filter(|&j| j == 0 || rng.random_range(0.0..1.0) < 0.93)
             .collect();
+        if next.first() != Some(&0) {
+            next.insert(0, 0);
+        }
         while next.len() < 9 {
             let j = rng.random_range(0..FEATURES as u32);
             if !next.contains(&j) {
@@ -611,10 +656,11 @@ mod tests {
     }
 
     /// The runs' weights (stored plus waiting) and sums against plain f64
-    /// weights updated column by column, over 600 steps with runs of every
+    /// weights updated column by column, over 1,200 steps with runs of every
     /// length, columns settled alone, lanes settled alone and flushes; a
-    /// deferred block's runs given each step's changed columns against a
-    /// twin that marks x instead, to the bit.
+    /// block's runs given each step's changed columns against a twin that
+    /// marks x instead, to the bit (a direct block's with runs as old as the
+    /// snapshots go among them).
     #[test]
     fn runs_hold_the_weights_and_sums_of_the_plain_updates() {
         for direct in [false, true] {
@@ -632,21 +678,56 @@ mod tests {
             let (mut marks, mut w_marks, mut acc_marks) = (Runs::default(), w.clone(), acc.clone());
             let (mut left, mut entered, mut last) = (Vec::new(), Vec::new(), Vec::new());
             let mut x = next_x(&mut rng, &[]);
-            let (mut wrapped, mut changed_only) = (false, 0);
-            for step in 0..600 {
+            let (mut wrapped, mut changed_only, mut aged_fast) = (false, 0, 0);
+            for step in 0..1200 {
                 let x_next = next_x(&mut rng, &x);
                 let a: f32 = rng.random_range(-2.0..2.0);
                 let v: Vec<f32> = (0..LANES).map(|_| rng.random_range(-0.01..0.01)).collect();
                 // The sum pass 1 needs, before the step's write.
                 let sum_over = if direct { &x_next } else { &x };
                 if direct {
-                    if !runs.hold(&x) {
-                        runs.flush(&mut w);
-                        let none = (&none, &[][..], None);
-                        runs.pass1(&mut w, LANES, &x, None, &mut acc, none, false);
+                    for (runs, w, acc) in [
+                        (&mut runs, &mut w, &mut acc),
+                        (&mut marks, &mut w_marks, &mut acc_marks),
+                    ] {
+                        if !runs.hold(&x) {
+                            runs.flush(w);
+                            let none = (&none, &[][..], None);
+                            runs.pass1(w, LANES, &x, None, acc, none, false);
+                        }
                     }
-                    let none = (&none, &[][..], None);
-                    runs.pass1(&mut w, LANES, &x_next, None, &mut acc, none, true);
+                    changes(&x, &x_next, &mut left, &mut entered);
+                    let change = Change {
+                        x: &x,
+                        left: &left,
+                        entered: &entered,
+                    };
+                    // Aged runs too: a direct step finds them where they began.
+                    let fast = runs.taken >= SNAPSHOTS as u64 && !runs.gaps && runs.cols == x;
+                    changed_only += usize::from(fast);
+                    let nothing = (&none, &[][..], None);
+                    runs.pass1(
+                        &mut w,
+                        LANES,
+                        &x_next,
+                        Some(change),
+                        &mut acc,
+                        nothing,
+                        true,
+                    );
+                    aged_fast += usize::from(fast && !runs.aged.is_empty());
+                    let nothing = (&none, &[][..], None);
+                    marks.pass1(
+                        &mut w_marks,
+                        LANES,
+                        &x_next,
+                        None,
+                        &mut acc_marks,
+                        nothing,
+                        true,
+                    );
+                    assert_eq!(bits(&w), bits(&w_marks), "step {step}");
+                    assert_eq!(bits(&acc), bits(&acc_marks), "step {step}");
                 } else {
                     changes(&last, &x, &mut left, &mut entered);
                     let change = Change {
@@ -690,13 +771,15 @@ mod tests {
                 }
                 if direct {
                     runs.pass2_direct(&mut w, a, &v, None);
+                    marks.pass2_direct(&mut w_marks, a, &v, None);
+                    assert_eq!(bits(&w), bits(&w_marks), "step {step}");
                 } else {
                     let s: Vec<f64> = v.iter().map(|&v| f64::from(v)).collect();
                     runs.pass2(a, &s);
                     marks.pass2(a, &s);
                 }
                 wrapped |= runs.taken > SNAPSHOTS as u64;
-                match step % 150 {
+                match step % 300 {
                     17 => {
                         runs.settle(&mut w, x_next[0]);
                         marks.settle(&mut w_marks, x_next[0]);
@@ -725,8 +808,12 @@ mod tests {
             }
             assert!(wrapped, "the snapshots never wrapped");
             assert!(
-                direct || changed_only > 100,
-                "{changed_only} steps read the changes only"
+                changed_only > 100,
+                "direct {direct}: {changed_only} steps read the changes only"
+            );
+            assert!(
+                !direct || aged_fast >= 2,
+                "{aged_fast} direct steps found aged runs from the changes"
             );
         }
     }

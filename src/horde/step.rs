@@ -234,9 +234,9 @@ impl Horde {
         between: Option<&mut dyn FnMut()>,
         phases: Option<&StepPhases>,
     ) {
-        // Only a deferred group's runs read which columns change.
-        let deferred = self.has_deferred();
-        if deferred {
+        // The groups' runs read which columns change.
+        let runs = !self.groups.is_empty();
+        if runs {
             self.stream.find_changes();
         }
         // The groups work in weight columns; user demons see feature indices.
@@ -244,7 +244,7 @@ impl Horde {
         let input = StepInput {
             x: cols,
             x_next: cols_next,
-            change: deferred.then(|| self.stream.change()),
+            change: runs.then(|| self.stream.change()),
             active_now: self.stream.x.len(),
             observation,
             step: self.steps,

@@ -963,9 +963,10 @@ pub fn sweep_table(sweep: &Sweep) -> String {
     }
     for k in &sweep.skipped {
         s.push_str(&format!(
-            "{:>9} skipped: needs {:.1} GB, {:.1} GB available\n",
+            "{:>9} skipped: needs {:.1} GB, more than {}% of the {:.1} GB available\n",
             k.demons,
             k.needs_bytes as f64 / 1e9,
+            crate::system::WEIGHTS_SHARE_PERCENT,
             k.available_bytes as f64 / 1e9
         ));
     }

@@ -23,8 +23,10 @@
 //! O(|x_t Δ x_{t+1}| d) for the step instead of O(m d). On nexting 86 of the
 //! 457 active columns enter at a step. Which columns leave and enter is
 //! found once a step for every block ([`changes`]); a block reads the marks
-//! of those columns only, unless a run ends for its age or a column was
-//! settled on its own since, when it marks the whole of x.
+//! of those columns only, unless a column was settled on its own since or
+//! (in a deferred step) a run ends for its age, when it marks the whole of
+//! x. A direct step's runs that end for their age are found among the
+//! columns whose runs began at that snapshot, kept per snapshot.
 //!
 //! A direct group whose trace is x_t itself (gamma or lambda 0) writes
 //! x_t after summing x_{t+1}: its runs move to x_{t+1} in pass 1 and the

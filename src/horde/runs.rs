@@ -685,8 +685,10 @@ mod tests {
                 let x_next = next_x(&mut rng, &x);
                 let a: f32 = rng.random_range(-2.0..2.0);
                 let v: Vec<f32> = (0..LANES).map(|_| rng.random_range(-0.01..0.01)).collect();
-                // The sum pass 1 needs, before the step's write.
-                let sum_over = if direct { &x_next } else { &x };
+                // The sum pass 1 needs, before the step's write: a direct
+                // step's runs move from x_t to x_{t+1}, a deferred one's from
+                // the last step's x to x_t.
+                let (from, sum_over) = if direct { (&x, &x_next) } else { (&last, &x) };
                 if direct {
                     for (runs, w, acc) in [
                         (&mut runs, &mut w, &mut acc),
@@ -698,63 +700,42 @@ mod tests {
                             runs.pass1(w, LANES, &x, None, acc, none, false);
                         }
                     }
-                    changes(&x, &x_next, &mut left, &mut entered);
-                    let change = Change {
-                        x: &x,
-                        left: &left,
-                        entered: &entered,
-                    };
-                    // Aged runs too: a direct step finds them where they began.
-                    let fast = runs.taken >= SNAPSHOTS as u64 && !runs.gaps && runs.cols == x;
-                    changed_only += usize::from(fast);
-                    let nothing = (&none, &[][..], None);
-                    runs.pass1(
-                        &mut w,
-                        LANES,
-                        &x_next,
-                        Some(change),
-                        &mut acc,
-                        nothing,
-                        true,
-                    );
-                    aged_fast += usize::from(fast && !runs.aged.is_empty());
-                    let nothing = (&none, &[][..], None);
-                    marks.pass1(
-                        &mut w_marks,
-                        LANES,
-                        &x_next,
-                        None,
-                        &mut acc_marks,
-                        nothing,
-                        true,
-                    );
-                    assert_eq!(bits(&w), bits(&w_marks), "step {step}");
-                    assert_eq!(bits(&acc), bits(&acc_marks), "step {step}");
-                } else {
-                    changes(&last, &x, &mut left, &mut entered);
-                    let change = Change {
-                        x: &last,
-                        left: &left,
-                        entered: &entered,
-                    };
-                    changed_only += usize::from(
-                        runs.taken < SNAPSHOTS as u64 && !runs.gaps && runs.cols == last,
-                    );
-                    let nothing = (&none, &[][..], None);
-                    runs.pass1(&mut w, LANES, &x, Some(change), &mut acc, nothing, false);
-                    let nothing = (&none, &[][..], None);
-                    marks.pass1(
-                        &mut w_marks,
-                        LANES,
-                        &x,
-                        None,
-                        &mut acc_marks,
-                        nothing,
-                        false,
-                    );
-                    assert_eq!(bits(&w), bits(&w_marks), "step {step}");
-                    assert_eq!(bits(&acc), bits(&acc_marks), "step {step}");
                 }
+                changes(from, sum_over, &mut left, &mut entered);
+                let change = Change {
+                    x: from,
+                    left: &left,
+                    entered: &entered,
+                };
+                // Counted: direct steps that may meet aged runs (found where
+                // they began), deferred steps that meet none.
+                let aged = runs.taken >= SNAPSHOTS as u64;
+                let whole = if direct { aged } else { !aged };
+                let fast = whole && !runs.gaps && runs.cols == *from;
+                changed_only += usize::from(fast);
+                let nothing = (&none, &[][..], None);
+                runs.pass1(
+                    &mut w,
+                    LANES,
+                    sum_over,
+                    Some(change),
+                    &mut acc,
+                    nothing,
+                    direct,
+                );
+                aged_fast += usize::from(fast && direct && !runs.aged.is_empty());
+                let nothing = (&none, &[][..], None);
+                marks.pass1(
+                    &mut w_marks,
+                    LANES,
+                    sum_over,
+                    None,
+                    &mut acc_marks,
+                    nothing,
+                    direct,
+                );
+                assert_eq!(bits(&w), bits(&w_marks), "step {step}");
+                assert_eq!(bits(&acc), bits(&acc_marks), "step {step}");
                 for (i, &got) in acc.iter().enumerate() {
                     let want: f64 = sum_over
                         .iter()

@@ -132,7 +132,9 @@ pub(crate) fn pick(
             (Some((d0, s0)), Some((d1, s1))) if s1 > s0 => {
                 d0 as f64 + (d1 as f64 - d0 as f64) * (target_ms - s0) / (s1 - s0)
             }
-            _ => demons as f64 * target_ms / step.max(1e-6),
+            // At most 4x either way: one spiked measurement does not send
+            // the next count to sizes no memory holds.
+            _ => demons as f64 * (target_ms / step.max(1e-6)).clamp(0.25, 4.0),
         };
         let next = (next.round() as usize).clamp(1, most);
         if next == demons {
@@ -145,16 +147,19 @@ pub(crate) fn pick(
 
 /// The step's cost per demon and its cost without demons (ms), from two
 /// timings: the line through them, or, if the larger horde's median came out
-/// no slower (a spike on the smaller one's), the step in proportion to the
-/// demons through the larger one (a flat line would send the next guess to
-/// counts no memory holds).
+/// hardly slower (a spike on the smaller one's: the line's slope under a
+/// quarter of the larger horde's cost per demon), the step in proportion to
+/// the demons through the larger one (a flat line would send the next guess
+/// to counts no memory holds).
 fn line(a: &StepTiming, b: &StepTiming) -> (f64, f64) {
+    let proportional = b.step_ms / b.demons.max(1) as f64;
     if b.step_ms > a.step_ms && b.demons > a.demons {
         let slope = (b.step_ms - a.step_ms) / (b.demons - a.demons) as f64;
-        (slope, (a.step_ms - slope * a.demons as f64).max(0.0))
-    } else {
-        ((b.step_ms / b.demons.max(1) as f64).max(1e-9), 0.0)
+        if slope >= proportional / 4.0 {
+            return (slope, (a.step_ms - slope * a.demons as f64).max(0.0));
+        }
     }
+    (proportional.max(1e-9), 0.0)
 }
 
 /// Measures the step at two demon counts and picks counts for `targets_ms`,
@@ -265,12 +270,37 @@ mod tests {
         let t = |demons, step_ms| StepTiming { demons, step_ms };
         let (slope, intercept) = line(&t(10_000, 2.0), &t(40_000, 5.0));
         assert!((slope - 1e-4).abs() < 1e-12 && (intercept - 1.0).abs() < 1e-9);
-        // A spike on the smaller horde: 40,000 demons measured faster.
-        let (slope, intercept) = line(&t(10_000, 6.0), &t(40_000, 5.0));
-        assert!((slope - 5.0 / 40_000.0).abs() < 1e-12 && intercept == 0.0);
+        // A spike on the smaller horde: 40,000 demons measured faster, or
+        // hardly slower.
+        for smaller in [6.0, 4.9] {
+            let (slope, intercept) = line(&t(10_000, smaller), &t(40_000, 5.0));
+            assert!((slope - 5.0 / 40_000.0).abs() < 1e-12 && intercept == 0.0);
+            assert!(
+                ((50.0 - intercept) / slope) < 1e6,
+                "a guess no memory holds"
+            );
+        }
+    }
+
+    #[test]
+    fn one_spiked_measurement_moves_the_next_count_at_most_fourfold() {
+        let mut tried = Vec::new();
+        // The first count's step came out 100 times too fast.
+        let d = pick(10.0, 100_000.0, CLOSE_ENOUGH, usize::MAX, |d| {
+            tried.push(d);
+            Ok(if tried.len() == 1 {
+                0.1
+            } else {
+                1e-4 * d as f64
+            })
+        })
+        .unwrap();
+        assert!(tried.iter().all(|&d| d <= 400_000), "{tried:?}");
+        // The spiked count bounds the bracket from below, so the rounds end
+        // short of the tolerance; the nearest of them is kept.
         assert!(
-            ((50.0 - intercept) / slope) < 1e6,
-            "a guess no memory holds"
+            (1e-4 * d as f64 / 10.0 - 1.0).abs() < 0.3,
+            "{d} of {tried:?}"
         );
     }
 

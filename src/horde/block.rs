@@ -18,7 +18,8 @@ use super::lanes::{LaneStep, Lanes, lanes_delta, lanes_update};
 use super::rounding::{
     F16_MAX, Rounder, WeightStore, check_f16_range, f16_nearest, f16_to_f32, f32_to_f16,
 };
-use super::runs::{Change, Runs};
+use super::runs::Runs;
+use super::stream::Change;
 use super::trace::{EPOCHS, Entry, EpochTrace, Folds, max_abs, slot};
 use crate::learn::{Learner, StepSize};
 use crate::question::Cumulant;

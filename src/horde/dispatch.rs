@@ -121,7 +121,7 @@ impl<'a> Work<'a> {
         while let Some((k, group)) = take(&self.groups, &self.next_group) {
             let _ended = Ended(&self.planned);
             let Some(g) = group else { continue };
-            let (view, blocks) = g.plan(x, x_next, self.signals[k]);
+            let (view, blocks) = g.plan(x, x_next, input.change, self.signals[k]);
             for (i, b) in blocks.iter_mut().enumerate() {
                 let slot = &self.blocks[self.first_block[k] + i];
                 *slot.lock().unwrap_or_else(|e| e.into_inner()) = Some((k, b));

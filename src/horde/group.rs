@@ -12,6 +12,7 @@
 
 use super::block::Block;
 use super::rounding::WeightStore;
+use super::stream::Change;
 use super::trace::{Advance, EpochTrace, Plan, Shared, Signals, TraceMethod, TraceRule};
 use crate::error::Result;
 use crate::learn::{Learner, StepSize, Trace};
@@ -177,6 +178,7 @@ impl Group {
         &mut self,
         x: &[u32],
         x_next: &[u32],
+        change: Option<Change<'_>>,
         sig: Signals,
     ) -> (GroupView<'_>, &mut [Block]) {
         let rule = self.trace_rule();
@@ -190,6 +192,7 @@ impl Group {
             rule,
             x,
             x_next,
+            change,
             sig,
             alpha_next,
         };

@@ -14,8 +14,7 @@ use rayon::prelude::*;
 
 use super::block::{Block, StepInput};
 use super::group::{Epochs, GroupView};
-use super::runs::Change;
-use super::stream::{SensorPolicy, first_nonfinite};
+use super::stream::{Changes, SensorPolicy, first_nonfinite};
 use super::trace::{Advance, EpochTrace, Plan, Shared, Signals, TraceRule};
 use super::{Group, Horde};
 use crate::error::Result;
@@ -71,9 +70,8 @@ struct Planned {
 struct Transition {
     x: Vec<u32>,
     x_next: Vec<u32>,
-    /// The columns of x not in x_next, and of x_next not in x.
-    left: Vec<u32>,
-    entered: Vec<u32>,
+    /// How x_next differs from x.
+    changes: Changes,
     active_now: usize,
     observation: Vec<f64>,
     step: u64,
@@ -241,8 +239,7 @@ impl Horde {
         t.x_next.clone_from(&self.stream.cols_next);
         if !self.groups.is_empty() {
             self.stream.find_changes();
-            t.left.clone_from(&self.stream.cols_left);
-            t.entered.clone_from(&self.stream.cols_entered);
+            t.changes.clone_from(&self.stream.changes);
         }
         t.active_now = self.stream.x.len();
         t.observation.clear();
@@ -278,7 +275,7 @@ impl Horde {
             }
             plans.resize_with(steps.len(), Planned::default);
             for (t, p) in steps.iter().zip(plans.iter_mut()) {
-                let (view, _) = group.plan(&t.x, &t.x_next, t.signals[g]);
+                let (view, _) = group.plan(&t.x, &t.x_next, Some(t.changes.of(&t.x)), t.signals[g]);
                 p.plan.copy_from(view.plan);
                 p.alpha_next = group.alpha_t;
             }
@@ -301,11 +298,7 @@ impl Horde {
                     let input = StepInput {
                         x: &t.x,
                         x_next: &t.x_next,
-                        change: Some(Change {
-                            x: &t.x,
-                            left: &t.left,
-                            entered: &t.entered,
-                        }),
+                        change: Some(t.changes.of(&t.x)),
                         active_now: t.active_now,
                         observation: &t.observation,
                         step: t.step,
@@ -390,6 +383,7 @@ fn trace_after(
             rule,
             x: &t.x,
             x_next: &t.x_next,
+            change: Some(t.changes.of(&t.x)),
             sig: t.signals[g],
             alpha_next: p.alpha_next,
         };

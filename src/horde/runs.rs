@@ -22,7 +22,7 @@
 //! kept per demon as columns enter and leave, that sum is T + |x_{t+1}| Q - B:
 //! O(|x_t Δ x_{t+1}| d) for the step instead of O(m d). On nexting 86 of the
 //! 457 active columns enter at a step. Which columns leave and enter is
-//! found once a step for every block ([`changes`]); a block reads the marks
+//! found once a step for every block ([`Changes`](super::stream::Changes)); a block reads the marks
 //! of those columns only, unless a column was settled on its own since or
 //! (in a deferred step) a run ends for its age, when it marks the whole of
 //! x. A direct step's runs that end for their age are found among the
@@ -43,6 +43,7 @@
 //! passes. The sums are in f64.
 
 use super::kernels;
+use super::stream::Change;
 use super::trace::Folds;
 
 /// Values of Q kept for the runs' beginnings: a run that lasts this many steps is settled.
@@ -97,15 +98,6 @@ const _: () = assert!(
     "a snapshot's mark k + 1 fits below NEXT"
 );
 
-/// The columns that leave and enter x at a step, sorted: `left` = x_t minus
-/// x_{t+1} and `entered` = x_{t+1} minus x_t, for x_t = `x`.
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Change<'a> {
-    pub x: &'a [u32],
-    pub left: &'a [u32],
-    pub entered: &'a [u32],
-}
-
 /// Writes into `out` the sorted union of two sorted lists with nothing in common.
 fn merge(a: &[u32], b: &[u32], out: &mut Vec<u32>) {
     out.clear();
@@ -121,31 +113,6 @@ fn merge(a: &[u32], b: &[u32], out: &mut Vec<u32>) {
     }
     out.extend_from_slice(&a[i..]);
     out.extend_from_slice(&b[k..]);
-}
-
-/// Writes `left` = x minus y and `entered` = y minus x, of two sorted lists.
-pub(crate) fn changes(x: &[u32], y: &[u32], left: &mut Vec<u32>, entered: &mut Vec<u32>) {
-    left.clear();
-    entered.clear();
-    let (mut a, mut b) = (0, 0);
-    while a < x.len() && b < y.len() {
-        match x[a].cmp(&y[b]) {
-            std::cmp::Ordering::Less => {
-                left.push(x[a]);
-                a += 1;
-            }
-            std::cmp::Ordering::Greater => {
-                entered.push(y[b]);
-                b += 1;
-            }
-            std::cmp::Ordering::Equal => {
-                a += 1;
-                b += 1;
-            }
-        }
-    }
-    left.extend_from_slice(&x[a..]);
-    entered.extend_from_slice(&y[b..]);
 }
 
 /// What a checkpoint keeps of a block's runs (empty when none are open).
@@ -624,6 +591,7 @@ impl Runs {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::horde::stream::Changes;
     use rand::{RngExt, SeedableRng};
     use rand_xoshiro::Xoshiro256PlusPlus;
 
@@ -678,7 +646,7 @@ mod tests {
             let mut runs = Runs::default();
             let (none, mut acc) = (Folds::default(), vec![0.0; LANES]);
             let (mut marks, mut w_marks, mut acc_marks) = (Runs::default(), w.clone(), acc.clone());
-            let (mut left, mut entered, mut last) = (Vec::new(), Vec::new(), Vec::new());
+            let (mut found, mut last) = (Changes::default(), Vec::new());
             let mut x = next_x(&mut rng, &[]);
             let (mut wrapped, mut changed_only, mut aged_fast) = (false, 0, 0);
             for step in 0..1200 {
@@ -701,12 +669,8 @@ mod tests {
                         }
                     }
                 }
-                changes(from, sum_over, &mut left, &mut entered);
-                let change = Change {
-                    x: from,
-                    left: &left,
-                    entered: &entered,
-                };
+                found.find(from, sum_over);
+                let change = found.of(from);
                 // Counted: direct steps that may meet aged runs (found where
                 // they began), deferred steps that meet none.
                 let aged = runs.taken >= SNAPSHOTS as u64;

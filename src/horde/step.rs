@@ -264,7 +264,7 @@ impl Horde {
         if let Some(phases) = phases {
             for (g, &sig) in groups.iter_mut().zip(signals) {
                 let mut clock = std::time::Instant::now();
-                let (view, blocks) = g.plan(cols, cols_next, sig);
+                let (view, blocks) = g.plan(cols, cols_next, input.change, sig);
                 phases.lap(&mut clock, |p| &p.planning);
                 // Each block adds the time of its own parts.
                 blocks.iter_mut().for_each(|b| b.step(&view, &input));
@@ -276,7 +276,7 @@ impl Horde {
             phases.lap(&mut clock, |p| &p.others);
         } else if let Some(between) = between {
             for (g, &sig) in groups.iter_mut().zip(signals) {
-                let (view, blocks) = g.plan(cols, cols_next, sig);
+                let (view, blocks) = g.plan(cols, cols_next, input.change, sig);
                 for b in blocks {
                     b.step(&view, &input);
                     between();
@@ -292,7 +292,7 @@ impl Horde {
             dispatch::step_parallel(pool, groups, signals, x, custom, &input, &experience);
         } else {
             for (g, &sig) in groups.iter_mut().zip(signals) {
-                let (view, blocks) = g.plan(cols, cols_next, sig);
+                let (view, blocks) = g.plan(cols, cols_next, input.change, sig);
                 blocks.iter_mut().for_each(|b| b.step(&view, &input));
             }
             for (_, d) in custom.iter_mut() {

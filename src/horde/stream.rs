@@ -1,6 +1,5 @@
 //! The feature stream a horde learns from: checks each observation, then codes it.
 
-use super::runs::{Change, changes};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 
@@ -19,9 +18,8 @@ pub(crate) struct FeatureStream {
     /// x_t and x_{t+1} as sorted weight columns: what the groups read and write.
     pub cols: Vec<u32>,
     pub cols_next: Vec<u32>,
-    /// The columns of x_t not in x_{t+1}, and of x_{t+1} not in x_t (sorted).
-    pub cols_left: Vec<u32>,
-    pub cols_entered: Vec<u32>,
+    /// How `cols_next` differs from `cols`.
+    pub changes: Changes,
 }
 
 impl FeatureStream {
@@ -37,8 +35,7 @@ impl FeatureStream {
             order,
             cols: Vec::with_capacity(cap),
             cols_next: Vec::with_capacity(cap),
-            cols_left: Vec::with_capacity(cap),
-            cols_entered: Vec::with_capacity(cap),
+            changes: Changes::default(),
         }
     }
 
@@ -122,17 +119,12 @@ impl FeatureStream {
     /// Finds the columns that leave and enter between x_t and x_{t+1}
     /// (after [`next`](Self::next)): [`change`](Self::change) holds them.
     pub fn find_changes(&mut self) {
-        let (left, entered) = (&mut self.cols_left, &mut self.cols_entered);
-        changes(&self.cols, &self.cols_next, left, entered);
+        self.changes.find(&self.cols, &self.cols_next);
     }
 
     /// The change [`find_changes`](Self::find_changes) found.
     pub fn change(&self) -> Change<'_> {
-        Change {
-            x: &self.cols,
-            left: &self.cols_left,
-            entered: &self.cols_entered,
-        }
+        self.changes.of(&self.cols)
     }
 
     /// Makes x_{t+1} (and its observation) the current features.
@@ -154,6 +146,84 @@ impl FeatureStream {
             ))
         }
     }
+}
+
+/// How a sorted list of columns y differs from the list x before it: the
+/// columns that leave (x minus y) and enter (y minus x), sorted, with their
+/// places in x and y and where each of y's columns was in x.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Changes {
+    left: Vec<u32>,
+    entered: Vec<u32>,
+    left_at: Vec<u32>,
+    entered_at: Vec<u32>,
+    from: Vec<u32>,
+}
+
+/// A column of y that was not in x, in [`Change::from`].
+pub(crate) const ENTERED: u32 = u32::MAX;
+
+impl Changes {
+    /// Finds how `y` differs from `x` (both sorted, without repeats).
+    pub fn find(&mut self, x: &[u32], y: &[u32]) {
+        self.left.clear();
+        self.entered.clear();
+        self.left_at.clear();
+        self.entered_at.clear();
+        self.from.clear();
+        let (mut a, mut b) = (0, 0);
+        while a < x.len() && b < y.len() {
+            match x[a].cmp(&y[b]) {
+                std::cmp::Ordering::Less => {
+                    self.left.push(x[a]);
+                    self.left_at.push(a as u32);
+                    a += 1;
+                }
+                std::cmp::Ordering::Greater => {
+                    self.entered.push(y[b]);
+                    self.entered_at.push(b as u32);
+                    self.from.push(ENTERED);
+                    b += 1;
+                }
+                std::cmp::Ordering::Equal => {
+                    self.from.push(a as u32);
+                    a += 1;
+                    b += 1;
+                }
+            }
+        }
+        self.left.extend_from_slice(&x[a..]);
+        self.left_at.extend(a as u32..x.len() as u32);
+        self.entered.extend_from_slice(&y[b..]);
+        self.entered_at.extend(b as u32..y.len() as u32);
+        self.from.resize(y.len(), ENTERED);
+    }
+
+    /// The change found, from the list `x` it was found from.
+    pub fn of<'a>(&'a self, x: &'a [u32]) -> Change<'a> {
+        Change {
+            x,
+            left: &self.left,
+            entered: &self.entered,
+            left_at: &self.left_at,
+            entered_at: &self.entered_at,
+            from: &self.from,
+        }
+    }
+}
+
+/// The columns that leave and enter x at a step, sorted: `left` = x_t minus
+/// x_{t+1} and `entered` = x_{t+1} minus x_t, for x_t = `x`.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Change<'a> {
+    pub x: &'a [u32],
+    pub left: &'a [u32],
+    pub entered: &'a [u32],
+    /// The places of `left` in x_t and of `entered` in x_{t+1}.
+    pub left_at: &'a [u32],
+    pub entered_at: &'a [u32],
+    /// Each column of x_{t+1}'s place in x_t ([`ENTERED`] if it entered).
+    pub from: &'a [u32],
 }
 
 /// The first reading of `observation` that is NaN or infinite, with its sensor.

@@ -23,9 +23,13 @@
 //! x's order, while they stay active: a step reads the entries of the
 //! columns entering x and writes those of the columns leaving it (on nexting
 //! 86 of 457 at a step), the same values in the same order as if it read and
-//! wrote every entry of x.
+//! wrote every entry of x. Which columns those are, and where they sit in x
+//! and x_{t+1}, is found once a step for every group
+//! ([`Changes`](crate::horde::stream::Changes)), so a group's step gathers
+//! the staying coefficients without a walk of its own over x.
 
 use super::{Advance, Plan, TraceRule, merge_cols};
+use crate::horde::stream::Change;
 
 /// Epochs a deferred group keeps at most; when the ring is nearly full, the
 /// columns idle since the older half are folded into U.
@@ -193,37 +197,45 @@ impl EpochTrace {
     /// Brings x_{t+1}'s columns into the open epoch and makes them the live
     /// ones, their coefficients in `live_coef` (in x_{t+1}'s order): a live
     /// column that stays keeps its c_j, one that leaves is written back, one
-    /// that enters is caught up. Returns x̂ = sum of their c_j.
-    fn enter(&mut self, x_next: &[u32], lazy: &mut Folds) -> f64 {
-        let mut x_hat = 0.0;
+    /// that enters is caught up. Returns x̂ = sum of their c_j, in x_{t+1}'s
+    /// order. Where the live columns are not x_t (written back since, or no
+    /// `change` given), every column of x_{t+1} is caught up.
+    fn enter(&mut self, x_next: &[u32], change: Option<Change<'_>>, lazy: &mut Folds) -> f64 {
         let mut next = std::mem::take(&mut self.next_coef);
         next.clear();
-        let (mut p, cur) = (0, self.cur);
-        for &j in x_next {
-            while let Some(&l) = self.live.get(p).filter(|&&l| l < j) {
-                self.entries[l as usize] = Entry {
-                    coef: self.live_coef[p],
-                    epoch: cur,
-                };
-                p += 1;
+        match change.filter(|c| !self.live.is_empty() && self.live == c.x) {
+            Some(c) => {
+                let cur = self.cur;
+                for &k in c.left_at {
+                    let k = k as usize;
+                    self.entries[self.live[k] as usize] = Entry {
+                        coef: self.live_coef[k],
+                        epoch: cur,
+                    };
+                }
+                let live = &self.live_coef;
+                next.extend(
+                    c.from
+                        .iter()
+                        .map(|&k| live.get(k as usize).copied().unwrap_or(0.0)),
+                );
+                for (&i, &j) in c.entered_at.iter().zip(c.entered) {
+                    self.catch_up(j, lazy);
+                    next[i as usize] = self.entries[j as usize].coef;
+                }
             }
-            let c = if self.live.get(p) == Some(&j) {
-                p += 1;
-                self.live_coef[p - 1]
-            } else {
-                self.catch_up(j, lazy);
-                self.entries[j as usize].coef
-            };
-            x_hat += c;
-            next.push(c);
-        }
-        for (&l, &coef) in self.live[p..].iter().zip(&self.live_coef[p..]) {
-            self.entries[l as usize] = Entry { coef, epoch: cur };
+            None => {
+                self.flush_live();
+                for &j in x_next {
+                    self.catch_up(j, lazy);
+                    next.push(self.entries[j as usize].coef);
+                }
+            }
         }
         self.live.clear();
         self.live.extend_from_slice(x_next);
         self.next_coef = std::mem::replace(&mut self.live_coef, next);
-        x_hat
+        self.live_coef.iter().fold(0.0, |s, &c| s + c)
     }
 
     /// The trace of an episode's start, `add` on every feature of x_0. The
@@ -323,7 +335,7 @@ impl Advance<'_> {
             tr.scale *= sig.rho;
             p = tr.scale;
         }
-        let x_hat = tr.enter(x_next, &mut plan.lazy);
+        let x_hat = tr.enter(x_next, self.change, &mut plan.lazy);
         plan.p = p;
         plan.x_hat = x_hat;
         plan.ex = p * x_hat;
@@ -378,5 +390,105 @@ impl Advance<'_> {
                 plan.a.extend_from_slice(&plan.scratch);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::horde::stream::Changes;
+    use crate::horde::trace::Signals;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+
+    const FEATURES: usize = 40;
+
+    /// e_j in true units: P c_j π(k_j).
+    fn value(tr: &EpochTrace, j: usize) -> f64 {
+        let e = tr.entry(j);
+        tr.scale * e.coef * tr.pi(e.epoch)
+    }
+
+    /// The deferred accumulating trace against the textbook one, e <- rho e
+    /// then e <- gamma lambda e + x_{t+1}, held densely: with the step's
+    /// change given (the live columns read and written where they enter
+    /// and leave) and, on a third of the steps, not given (every column of
+    /// x_{t+1} caught up); through cuts (rho = 0), off-policy scales,
+    /// gamma lambda = 0 and epochs closing every few steps.
+    #[test]
+    fn entering_and_leaving_columns_keep_the_textbook_trace_with_or_without_the_change() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(7);
+        let mut dense = vec![0.0f64; FEATURES];
+        let (mut tr, mut plan, mut changes) = (
+            EpochTrace::new(FEATURES),
+            Plan::default(),
+            Changes::default(),
+        );
+        let mut x: Vec<u32> = Vec::new();
+        let (mut given, mut cut_after) = (0, 0);
+        for step in 0..3000 {
+            let mut x_next: Vec<u32> = x
+                .iter()
+                .copied()
+                .filter(|_| rng.random_range(0.0..1.0) < 0.8)
+                .collect();
+            while x_next.len() < 8 {
+                let j = rng.random_range(0..FEATURES as u32);
+                if !x_next.contains(&j) {
+                    x_next.push(j);
+                }
+            }
+            x_next.sort_unstable();
+            let rho = match rng.random_range(0..20) {
+                0 => 0.0,
+                1..=5 => rng.random_range(0.2..1.8),
+                _ => 1.0,
+            };
+            let gamma = if rng.random_range(0..15) == 0 {
+                0.0
+            } else {
+                0.9
+            };
+            let sig = Signals {
+                gamma,
+                lambda: 0.8,
+                rho,
+            };
+            changes.find(&x, &x_next);
+            let change = (step % 3 != 0).then(|| changes.of(&x));
+            given += usize::from(change.is_some() && !x.is_empty() && rho != 0.0);
+            cut_after += usize::from(change.is_some() && rho == 0.0);
+            plan.clear(0.0, None);
+            let advance = Advance {
+                rule: TraceRule::Accumulating,
+                x: &x,
+                x_next: &x_next,
+                change,
+                sig,
+                alpha_next: 0.0,
+            };
+            advance.deferred(&mut tr, &mut plan, 0.3);
+            dense.iter_mut().for_each(|e| *e *= rho);
+            let ex: f64 = x_next.iter().map(|&j| dense[j as usize]).sum();
+            assert!(
+                (plan.ex - ex).abs() <= 1e-9 * (1.0 + ex.abs()),
+                "step {step}: e.x' {} vs {ex}",
+                plan.ex
+            );
+            dense.iter_mut().for_each(|e| *e *= gamma * 0.8);
+            x_next.iter().for_each(|&j| dense[j as usize] += 1.0);
+            for (j, &e) in dense.iter().enumerate() {
+                let got = value(&tr, j);
+                assert!(
+                    (got - e).abs() <= 1e-9 * (1.0 + e.abs()),
+                    "step {step}, column {j}: {got} vs {e}"
+                );
+            }
+            x = x_next;
+        }
+        assert!(
+            given > 1500 && cut_after > 50,
+            "{given} steps given the change, {cut_after} cuts"
+        );
     }
 }

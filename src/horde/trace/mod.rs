@@ -46,6 +46,7 @@ pub(crate) fn max_abs32(v: &[f32]) -> f64 {
     }
 }
 
+use super::stream::Change;
 use crate::question::StateValue;
 
 /// How a group holds its shared trace.
@@ -290,6 +291,8 @@ pub(crate) struct Advance<'a> {
     pub rule: TraceRule,
     pub x: &'a [u32],
     pub x_next: &'a [u32],
+    /// How x_{t+1} differs from x_t, where the step found it.
+    pub change: Option<Change<'a>>,
     pub sig: Signals,
     pub alpha_next: f64,
 }

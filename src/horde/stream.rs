@@ -158,6 +158,8 @@ pub(crate) struct Changes {
     left_at: Vec<u32>,
     entered_at: Vec<u32>,
     from: Vec<u32>,
+    /// False for every column between calls (a check's marks).
+    marked: Vec<bool>,
 }
 
 /// A column of y that was not in x, in [`Change::from`].
@@ -171,6 +173,9 @@ impl Changes {
         self.left_at.clear();
         self.entered_at.clear();
         self.from.clear();
+        if x.len() == y.len() && self.find_by_place(x, y) {
+            return;
+        }
         let (mut a, mut b) = (0, 0);
         while a < x.len() && b < y.len() {
             match x[a].cmp(&y[b]) {
@@ -197,6 +202,45 @@ impl Changes {
         self.entered.extend_from_slice(&y[b..]);
         self.entered_at.extend(b as u32..y.len() as u32);
         self.from.resize(y.len(), ENTERED);
+    }
+
+    /// The change of two lists as long as each other where every column of
+    /// y that enters takes the place of one of x that leaves (as when each of
+    /// a tile coder's tilings gives one feature in a range of its own): found
+    /// by comparing them place by place, without the branches of a merge.
+    /// That is the change unless a column leaving at one place enters at
+    /// another; then nothing is written and this returns false.
+    fn find_by_place(&mut self, x: &[u32], y: &[u32]) -> bool {
+        let places = &mut self.left_at;
+        places.resize(x.len(), 0);
+        let mut n = 0;
+        for (i, (&a, &b)) in x.iter().zip(y).enumerate() {
+            places[n] = i as u32;
+            n += usize::from(a != b);
+        }
+        places.truncate(n);
+        let top = x.last().max(y.last()).map_or(0, |&j| j as usize + 1);
+        if self.marked.len() < top {
+            self.marked.resize(top, false);
+        }
+        for &i in places.iter() {
+            self.marked[y[i as usize] as usize] = true;
+        }
+        let moved = places.iter().any(|&i| self.marked[x[i as usize] as usize]);
+        for &i in places.iter() {
+            self.marked[y[i as usize] as usize] = false;
+        }
+        if moved {
+            places.clear();
+            return false;
+        }
+        self.left.extend(places.iter().map(|&i| x[i as usize]));
+        self.entered.extend(places.iter().map(|&i| y[i as usize]));
+        self.entered_at.extend_from_slice(places);
+        let same = x.iter().zip(y).enumerate();
+        self.from
+            .extend(same.map(|(i, (&a, &b))| if a == b { i as u32 } else { ENTERED }));
+        true
     }
 
     /// The change found, from the list `x` it was found from.
@@ -266,5 +310,86 @@ pub(crate) fn check_signal(what: &str, owner: impl FnOnce() -> String, value: f6
                 "the state-dependent function returned {value}, outside [0, 1]; the step was refused"
             ),
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{RngExt, SeedableRng};
+    use rand_xoshiro::Xoshiro256PlusPlus;
+    use std::collections::BTreeSet;
+
+    /// The change as sets: x minus y and y minus x with their places, and
+    /// each of y's columns' place in x.
+    fn expected(x: &[u32], y: &[u32]) -> [Vec<u32>; 5] {
+        let (xs, ys): (BTreeSet<u32>, BTreeSet<u32>) =
+            (x.iter().copied().collect(), y.iter().copied().collect());
+        let place =
+            |v: &[u32], j: u32| v.iter().position(|&c| c == j).map_or(ENTERED, |p| p as u32);
+        let left: Vec<u32> = xs.difference(&ys).copied().collect();
+        let entered: Vec<u32> = ys.difference(&xs).copied().collect();
+        let left_at = left.iter().map(|&j| place(x, j)).collect();
+        let entered_at = entered.iter().map(|&j| place(y, j)).collect();
+        let from = y.iter().map(|&j| place(x, j)).collect();
+        [left, entered, left_at, entered_at, from]
+    }
+
+    fn found(c: &Changes, x: &[u32]) -> [Vec<u32>; 5] {
+        let c = c.of(x);
+        [c.left, c.entered, c.left_at, c.entered_at, c.from].map(<[u32]>::to_vec)
+    }
+
+    /// Lists as a tile coder gives them (one column in each tiling's range,
+    /// each moving at random), lists of the same length whose columns move
+    /// between places, and lists of other lengths.
+    #[test]
+    fn the_change_is_the_sets_difference_by_place_or_by_merge() {
+        let mut rng = Xoshiro256PlusPlus::seed_from_u64(3);
+        let mut changes = Changes::default();
+        let mut by_place = 0;
+        let tilings = |rng: &mut Xoshiro256PlusPlus| -> Vec<u32> {
+            (0..12).map(|k| k * 10 + rng.random_range(0..10)).collect()
+        };
+        let mut x = tilings(&mut rng);
+        for case in 0..3000 {
+            let y: Vec<u32> = match case % 3 {
+                0 => x
+                    .iter()
+                    .enumerate()
+                    .map(|(k, &j)| {
+                        if rng.random_range(0..4) == 0 {
+                            k as u32 * 10 + rng.random_range(0..10)
+                        } else {
+                            j
+                        }
+                    })
+                    .collect(),
+                1 => {
+                    // As long as x, some columns shifted to the neighbour's place.
+                    let mut y: BTreeSet<u32> = x.iter().copied().collect();
+                    while y.len() > x.len() - 2 {
+                        let j = x[rng.random_range(0..x.len())];
+                        y.remove(&j);
+                    }
+                    while y.len() < x.len() {
+                        y.insert(rng.random_range(0..130));
+                    }
+                    y.into_iter().collect()
+                }
+                _ => {
+                    let n = rng.random_range(0..20);
+                    let y: BTreeSet<u32> = (0..n).map(|_| rng.random_range(0..130)).collect();
+                    y.into_iter().collect()
+                }
+            };
+            changes.find(&x, &y);
+            assert_eq!(found(&changes, &x), expected(&x, &y), "x {x:?}, y {y:?}");
+            by_place +=
+                usize::from(x.len() == y.len() && x.iter().zip(&y).all(|(a, b)| a / 10 == b / 10));
+            assert!(changes.marked.iter().all(|&m| !m));
+            x = if case % 3 == 2 { tilings(&mut rng) } else { y };
+        }
+        assert!(by_place > 900, "{by_place} lists changed in place");
     }
 }

@@ -1,6 +1,7 @@
 //! The direct trace: e itself, sparse, as sorted columns and values.
 
 use super::{Advance, Plan, TraceRule, max_abs, merge_cols};
+use crate::horde::stream::Change;
 
 /// The shared sparse trace: e_j = val_j for j in idx (sorted).
 #[derive(Clone, Debug, Default)]
@@ -45,6 +46,18 @@ impl SparseTrace {
             }
         }
         sum
+    }
+
+    /// [`dot`](Self::dot) over x_{t+1} where the trace's columns are x_t
+    /// itself, from where each of x_{t+1}'s columns was in x_t: the same
+    /// sum, in the same order (an entering column adds +0, which changes no
+    /// sum that began at +0), without a walk over both lists.
+    fn dot_staying(&self, change: &Change<'_>) -> f64 {
+        let val = &self.val;
+        change
+            .from
+            .iter()
+            .fold(0.0, |s, &k| s + val.get(k as usize).copied().unwrap_or(0.0))
     }
 
     /// Rewrites the trace: entries outside x become `keep(val)`, entries in x
@@ -101,7 +114,10 @@ impl Advance<'_> {
             tr.val.iter_mut().for_each(|v| *v *= sig.rho);
         }
         plan.p = if tr.idx.is_empty() { 0.0 } else { 1.0 };
-        plan.x_hat = tr.dot(x_next);
+        plan.x_hat = match self.change {
+            Some(c) if tr.idx == c.x => tr.dot_staying(&c),
+            _ => tr.dot(x_next),
+        };
         plan.ex = plan.x_hat;
         // Pass 2 uses e_t itself (plus x_t for true online).
         if self.rule == TraceRule::Dutch {

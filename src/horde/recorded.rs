@@ -238,8 +238,7 @@ impl Horde {
         t.x.clone_from(&self.stream.cols);
         t.x_next.clone_from(&self.stream.cols_next);
         if !self.groups.is_empty() {
-            self.stream.find_changes();
-            t.changes.clone_from(&self.stream.changes);
+            t.changes.find(&t.x, &t.x_next);
         }
         t.active_now = self.stream.x.len();
         t.observation.clear();

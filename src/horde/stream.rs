@@ -19,7 +19,7 @@ pub(crate) struct FeatureStream {
     pub cols: Vec<u32>,
     pub cols_next: Vec<u32>,
     /// How `cols_next` differs from `cols`.
-    pub changes: Changes,
+    changes: Changes,
 }
 
 impl FeatureStream {

@@ -29,6 +29,7 @@
 //! the staying coefficients without a walk of its own over x.
 
 use super::{Advance, Plan, TraceRule, merge_cols};
+use crate::horde::kernels::prefetch_column;
 use crate::horde::stream::Change;
 
 /// Epochs a deferred group keeps at most; when the ring is nearly full, the
@@ -39,6 +40,9 @@ pub(crate) const EPOCHS: u64 = 32;
 /// (`cur - oldest`): one slot of the ring each. A step closes at most two
 /// (a rho = 0 cut and a fold), so it begins with at most `MAX_CLOSED - 2`.
 pub(crate) const MAX_CLOSED: u64 = EPOCHS - 1;
+
+/// How many leaving or entering columns ahead a plan asks for their entries.
+const AHEAD: usize = 8;
 
 /// A column's entry of the deferred trace: c_j and k_j side by side, so
 /// that a step reads one cache line for each active column.
@@ -206,7 +210,11 @@ impl EpochTrace {
         match change.filter(|c| !self.live.is_empty() && self.live == c.x) {
             Some(c) => {
                 let cur = self.cur;
-                for &k in c.left_at {
+                // The entries are scattered: each is asked for a few ahead.
+                for (n, &k) in c.left_at.iter().enumerate() {
+                    if let Some(&l) = c.left.get(n + AHEAD) {
+                        prefetch_column(&self.entries, 1, l);
+                    }
                     let k = k as usize;
                     self.entries[self.live[k] as usize] = Entry {
                         coef: self.live_coef[k],
@@ -219,7 +227,10 @@ impl EpochTrace {
                         .iter()
                         .map(|&k| live.get(k as usize).copied().unwrap_or(0.0)),
                 );
-                for (&i, &j) in c.entered_at.iter().zip(c.entered) {
+                for (n, (&i, &j)) in c.entered_at.iter().zip(c.entered).enumerate() {
+                    if let Some(&l) = c.entered.get(n + AHEAD) {
+                        prefetch_column(&self.entries, 1, l);
+                    }
                     self.catch_up(j, lazy);
                     next[i as usize] = self.entries[j as usize].coef;
                 }

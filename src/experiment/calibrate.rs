@@ -3,10 +3,13 @@
 //!
 //! A step's cost grows with the number of demons, nearly linearly, but the
 //! slope rises once the weights leave the caches. Two small measurements fix
-//! a first line; each target's count read off it is then built (its weights
+//! a first line (reported); each target's first count is the count measured
+//! nearest it so far, in proportion, and is then built (its weights
 //! resident), measured and corrected (see [`pick`]) until a measurement falls
 //! within a tolerance of the target (3% for `horde calibrate`; at most six
-//! rounds; the nearest is kept). The memory each count needs is stated.
+//! rounds; the nearest is kept). A count whose weights the memory cannot
+//! hold at that moment is not built: it counts as too many. The memory each
+//! count needs is stated.
 
 use std::time::Instant;
 
@@ -14,7 +17,7 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use super::{build_load, load_bytes};
+use super::{build_load, fits_now, load_bytes};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::horde::Horde;
@@ -96,12 +99,18 @@ pub fn time_steps(horde: &mut Horde, steps: usize) -> Result<f64> {
     Ok(median(times))
 }
 
+/// What a measure returns for a count whose weights the memory cannot hold
+/// now: too many demons, whatever the step would take.
+pub(crate) const NO_ROOM: f64 = f64::INFINITY;
+
 /// The demon count whose measured step is nearest `target_ms`, stopping at
 /// one within `tolerance` (relative): starting at `guess`, rescaled by
 /// target / measured until the target is bracketed,
 /// then interpolated within the bracket (the step grows with the count, but
 /// not in proportion: its slope rises as the weights leave the caches).
-/// No count beyond `most` is tried.
+/// No count beyond `most` is tried; a count `measure` finds no room for
+/// ([`NO_ROOM`]) lowers `most` below it and the next count halves the way
+/// down to the largest measured below the target.
 pub(crate) fn pick(
     target_ms: f64,
     guess: f64,
@@ -112,29 +121,38 @@ pub(crate) fn pick(
     let mut below: Option<(usize, f64)> = None;
     let mut above: Option<(usize, f64)> = None;
     let mut best = (usize::MAX, f64::INFINITY);
-    let most = most.max(1);
+    let mut most = most.max(1);
     let mut demons = (guess.round() as usize).clamp(1, most);
     for _ in 0..ROUNDS {
         let step = measure(demons)?;
-        let miss = (step / target_ms - 1.0).abs();
-        if miss < best.1 {
-            best = (demons, miss);
-        }
-        if miss <= tolerance {
-            break;
-        }
-        if step < target_ms {
-            below = Some((demons, step));
-        } else {
-            above = Some((demons, step));
-        }
-        let next = match (below, above) {
-            (Some((d0, s0)), Some((d1, s1))) if s1 > s0 => {
-                d0 as f64 + (d1 as f64 - d0 as f64) * (target_ms - s0) / (s1 - s0)
+        let next = if step == NO_ROOM {
+            if demons == 1 {
+                break;
             }
-            // At most 4x either way: one spiked measurement does not send
-            // the next count to sizes no memory holds.
-            _ => demons as f64 * (target_ms / step.max(1e-6)).clamp(0.25, 4.0),
+            most = demons - 1;
+            let low = below.map_or(0, |(d, _)| d);
+            (low + demons) as f64 / 2.0
+        } else {
+            let miss = (step / target_ms - 1.0).abs();
+            if miss < best.1 {
+                best = (demons, miss);
+            }
+            if miss <= tolerance {
+                break;
+            }
+            if step < target_ms {
+                below = Some((demons, step));
+            } else {
+                above = Some((demons, step));
+            }
+            match (below, above) {
+                (Some((d0, s0)), Some((d1, s1))) if s1 > s0 => {
+                    d0 as f64 + (d1 as f64 - d0 as f64) * (target_ms - s0) / (s1 - s0)
+                }
+                // At most 4x either way: one spiked measurement does not send
+                // the next count to sizes no memory holds.
+                _ => demons as f64 * (target_ms / step.max(1e-6)).clamp(0.25, 4.0),
+            }
         };
         let next = (next.round() as usize).clamp(1, most);
         if next == demons {
@@ -142,7 +160,28 @@ pub(crate) fn pick(
         }
         demons = next;
     }
+    if best.0 == usize::MAX {
+        return Err(Error::invalid(
+            "calibration",
+            format!("no demon count tried for {target_ms} ms fits in the memory available"),
+        ));
+    }
     Ok(best.0)
+}
+
+/// A first count for `target_ms`: the measured count whose step came
+/// nearest the target, scaled in proportion. Once a target is picked, the
+/// next starts from a count measured near it rather than from the two small
+/// first measurements extrapolated 20-fold and more, their noise with them
+/// (as the step grows faster than the count where the weights leave the
+/// caches, the guess errs high, by less the nearer the count measured).
+fn first_guess(measured: &[StepTiming], target_ms: f64) -> f64 {
+    let off = |m: &StepTiming| (m.step_ms / target_ms).ln().abs();
+    measured
+        .iter()
+        .filter(|m| m.step_ms > 0.0 && m.step_ms.is_finite() && m.demons > 0)
+        .min_by(|a, b| off(a).total_cmp(&off(b)))
+        .map_or(1.0, |m| m.demons as f64 * target_ms / m.step_ms)
 }
 
 /// The step's cost per demon and its cost without demons (ms), from two
@@ -207,8 +246,11 @@ pub fn calibrate_by(
     for &target_ms in targets_ms {
         let mut demons = 0;
         if target_ms > 0.0 {
-            let guess = ((target_ms - intercept) / slope).max(1.0);
+            let guess = first_guess(&measured, target_ms);
             demons = pick(target_ms, guess, tolerance, most, |d| {
+                if !fits_now(preset, d) {
+                    return Ok(NO_ROOM);
+                }
                 let horde = build_load(preset, d, threads)?;
                 let step_ms = measure(horde)?;
                 measured.push(StepTiming { demons: d, step_ms });
@@ -302,6 +344,48 @@ mod tests {
             (1e-4 * d as f64 / 10.0 - 1.0).abs() < 0.3,
             "{d} of {tried:?}"
         );
+    }
+
+    #[test]
+    fn a_count_with_no_room_counts_as_too_many_and_is_not_measured() {
+        // Room for 100,000 demons; the target would take 300,000.
+        let mut tried = Vec::new();
+        let d = pick(30.0, 2e6, CLOSE_ENOUGH, usize::MAX, |d| {
+            tried.push(d);
+            Ok(if d > 100_000 {
+                NO_ROOM
+            } else {
+                1e-4 * d as f64
+            })
+        })
+        .unwrap();
+        // The nearest the target with room: halving the way down to the
+        // last count measured below finds counts near the room's edge.
+        assert!((60_000..=100_000).contains(&d), "{d} of {tried:?}");
+        assert!(tried.len() <= ROUNDS, "{tried:?}");
+        // Each count with no room lowers the most: none is tried twice.
+        let mut sorted = tried.clone();
+        sorted.sort_unstable();
+        sorted.dedup();
+        assert_eq!(sorted.len(), tried.len(), "{tried:?}");
+        // No count fits at all: a clear error, not a count.
+        let err = pick(30.0, 1e6, CLOSE_ENOUGH, usize::MAX, |_| Ok(NO_ROOM)).unwrap_err();
+        assert!(err.to_string().contains("fits in the memory"), "{err}");
+    }
+
+    #[test]
+    fn a_first_guess_scales_the_count_measured_nearest_its_target() {
+        let t = |demons, step_ms| StepTiming { demons, step_ms };
+        let measured = [
+            t(10_000, 0.18),
+            t(40_000, 0.86),
+            t(180_000, 4.6),
+            t(330_000, 9.4),
+        ];
+        let guess = first_guess(&measured, 10.0);
+        assert!((guess - 330_000.0 * 10.0 / 9.4).abs() < 1e-6, "{guess}");
+        assert!((first_guess(&measured[..2], 5.0) - 40_000.0 * 5.0 / 0.86).abs() < 1e-6);
+        assert_eq!(first_guess(&[], 5.0), 1.0);
     }
 
     #[test]

@@ -17,10 +17,10 @@ mod stop;
 mod trial;
 mod unit;
 
-pub(crate) use calibrate::pick;
 pub use calibrate::{
     CLOSE_ENOUGH, Calibration, Load, StepTiming, calibrate, calibrate_by, time_steps,
 };
+pub(crate) use calibrate::{NO_ROOM, pick};
 pub use impact::{ImpactOptions, ImpactRun, run_impact};
 pub use protocol::Protocol;
 pub use record::{EpisodeRow, Place, ScheduleSummary, summarise};
@@ -51,6 +51,14 @@ pub fn most_demons(features: usize) -> usize {
     crate::system::weights_budget().map_or(usize::MAX, |budget| {
         usize::try_from(budget / load_bytes(1, features).max(1)).unwrap_or(usize::MAX)
     })
+}
+
+/// Whether the weights of `demons` demons of `preset` fit in the memory
+/// available now (as [`build_load`] checks).
+pub fn fits_now(preset: &Preset, demons: usize) -> bool {
+    use crate::features::FeatureMap;
+    let features = preset.tile_coder().len();
+    crate::system::weights_fit(Some(load_bytes(demons, features))).is_ok()
 }
 
 /// A horde of `demons` demons of `preset` on `threads` threads, after

@@ -32,7 +32,9 @@ use super::report::{self, Summary};
 use super::stop::{flag_features, stop_trial};
 use super::trial::{Watch, interleaved};
 use super::unit::{Experiment, Manifest, Recheck, RunDir, Shard, Unit, UnitId, trial_seed, units};
-use super::{CLOSE_ENOUGH, Padded, arm_preset, build_load, calibrate_by, pick, time_steps};
+use super::{
+    CLOSE_ENOUGH, NO_ROOM, Padded, arm_preset, build_load, calibrate_by, pick, time_steps,
+};
 use crate::agent::{Agent, AgentParams, EpisodeRecord};
 use crate::clock::Clock;
 use crate::control::{ControlParams, HardWired, SarsaLambda};
@@ -465,6 +467,9 @@ impl Runner<'_> {
             let guess = demons as f64 * target_ms / measured_ms.max(1e-6);
             let most = super::most_demons(crate::features::FeatureMap::len(&preset.tile_coder()));
             picked = pick(target_ms, guess, CLOSE_ENOUGH, most, |d| {
+                if !super::fits_now(preset, d) {
+                    return Ok(NO_ROOM);
+                }
                 Ok(task_step(build_load(preset, d, 1)?, &p)?.0)
             })?;
             self.counts[load] = picked;

@@ -17,7 +17,7 @@ use rand::{RngExt, SeedableRng};
 use rand_xoshiro::Xoshiro256PlusPlus;
 use serde::{Deserialize, Serialize};
 
-use super::{build_load, fits_now, load_bytes};
+use super::{build_load, build_load_if_room, load_bytes};
 use crate::error::{Error, Result};
 use crate::features::FeatureMap;
 use crate::horde::Horde;
@@ -248,10 +248,9 @@ pub fn calibrate_by(
         if target_ms > 0.0 {
             let guess = first_guess(&measured, target_ms);
             demons = pick(target_ms, guess, tolerance, most, |d| {
-                if !fits_now(preset, d) {
+                let Some(horde) = build_load_if_room(preset, d, threads)? else {
                     return Ok(NO_ROOM);
-                }
-                let horde = build_load(preset, d, threads)?;
+                };
                 let step_ms = measure(horde)?;
                 measured.push(StepTiming { demons: d, step_ms });
                 Ok(step_ms)

@@ -54,25 +54,36 @@ pub fn most_demons(features: usize) -> usize {
 }
 
 /// Whether the weights of `demons` demons of `preset` fit in the memory
-/// available now (as [`build_load`] checks).
-pub fn fits_now(preset: &Preset, demons: usize) -> bool {
+/// available now; if not, why ([`crate::system::weights_fit`]).
+fn room_for(preset: &Preset, demons: usize) -> std::result::Result<(), String> {
     use crate::features::FeatureMap;
     let features = preset.tile_coder().len();
-    crate::system::weights_fit(Some(load_bytes(demons, features))).is_ok()
+    crate::system::weights_fit(Some(load_bytes(demons, features)))
 }
 
 /// A horde of `demons` demons of `preset` on `threads` threads, after
 /// checking it fits in memory, its weights made resident.
 pub fn build_load(preset: &Preset, demons: usize, threads: usize) -> Result<Horde> {
-    use crate::features::FeatureMap;
-    let coder = preset.tile_coder();
-    crate::system::weights_fit(Some(load_bytes(demons, coder.len()))).map_err(|why| {
+    room_for(preset, demons).map_err(|why| {
         Error::invalid(
             "load",
             format!("{demons} demons of '{}' need {why}", preset.name),
         )
     })?;
-    let mut b = Horde::builder(coder).threads(threads.max(1));
+    built_load(preset, demons, threads)
+}
+
+/// [`build_load`], or None where the weights do not fit in the memory
+/// available now.
+pub fn build_load_if_room(preset: &Preset, demons: usize, threads: usize) -> Result<Option<Horde>> {
+    if room_for(preset, demons).is_err() {
+        return Ok(None);
+    }
+    built_load(preset, demons, threads).map(Some)
+}
+
+fn built_load(preset: &Preset, demons: usize, threads: usize) -> Result<Horde> {
+    let mut b = Horde::builder(preset.tile_coder()).threads(threads.max(1));
     for spec in preset.demons(demons) {
         b.add(spec)?;
     }

@@ -467,10 +467,10 @@ impl Runner<'_> {
             let guess = demons as f64 * target_ms / measured_ms.max(1e-6);
             let most = super::most_demons(crate::features::FeatureMap::len(&preset.tile_coder()));
             picked = pick(target_ms, guess, CLOSE_ENOUGH, most, |d| {
-                if !super::fits_now(preset, d) {
+                let Some(horde) = super::build_load_if_room(preset, d, 1)? else {
                     return Ok(NO_ROOM);
-                }
-                Ok(task_step(build_load(preset, d, 1)?, &p)?.0)
+                };
+                Ok(task_step(horde, &p)?.0)
             })?;
             self.counts[load] = picked;
             let l = &mut self.manifest.calibration.loads[load];

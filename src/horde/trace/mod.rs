@@ -72,10 +72,21 @@ pub enum TraceMethod {
 }
 
 impl TraceMethod {
-    /// The deferred method with its default rebase threshold (1/16: U's entries
-    /// grow at most 16-fold, costing 4 of f32's 24 bits before they cancel).
+    /// The deferred method's default rebase threshold, 1/64: U's entries grow at
+    /// most 64-fold, costing 6 of f32's 24 bits before they cancel, and epochs
+    /// last half again as long as at 1/16, so their folds come a third less
+    /// often. On nexting (60 demons, 100,000 steps) the predictions' RMS error
+    /// against the f64 reference is 6.5e-8 of the predictions' RMS (5.7e-8 at
+    /// 1/16, 1.1e-7 at 1/128); on a random mix of demons the worst relative
+    /// error over 1,000 steps is 2.8e-6 (1.1e-6 at 1/16, 1.3e-6 for the direct
+    /// f32 trace). A step takes 5 to 8% less time than at 1/16 from 10,000 to
+    /// 200,000 demons, 2 to 5% at 1,000 (in one process, alternating). Pass
+    /// [`TraceMethod::Deferred`] a larger threshold for the tighter rounding.
+    pub const REBASE_BELOW: f64 = 1.0 / 64.0;
+
+    /// The deferred method with its default rebase threshold, [`Self::REBASE_BELOW`].
     pub const DEFERRED: TraceMethod = TraceMethod::Deferred {
-        rebase_below: 1.0 / 16.0,
+        rebase_below: Self::REBASE_BELOW,
     };
 
     /// The exact direct method.
@@ -231,7 +242,7 @@ impl Shared {
             TraceMethod::Auto if one_step => direct(0.0),
             TraceMethod::Auto => Shared::Deferred {
                 epochs: EpochTrace::new(features),
-                rebase_below: 1.0 / 16.0,
+                rebase_below: TraceMethod::REBASE_BELOW,
             },
             TraceMethod::Direct { threshold } => direct(threshold),
             TraceMethod::Deferred { rebase_below } => Shared::Deferred {

@@ -351,31 +351,34 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let (mut times, mut times_one) = (Vec::new(), Vec::new());
     let (mut floors, mut floors_one) = (Vec::new(), Vec::new());
     let (mut chunks, mut chunks_one) = (Vec::new(), Vec::new());
+    // Each way of stepping takes its block of steps, then its chunks, then
+    // its floor passes: every block of steps follows floor passes (which
+    // push the horde's columns out of the caches) and every block of chunks
+    // follows steps, on all threads as on one.
     while times.len() < opts.steps {
         let b = block.min(opts.steps - times.len());
-        for _ in 0..b {
-            timed(&mut horde, &mut exact, &mut times, sensors.step())?;
-        }
-        floors.extend((0..b).map(|_| floor.pass(true)));
         let c = b.div_ceil(CHUNK_STEPS);
-        if opts.recorded {
-            for _ in 0..c {
-                chunk(&mut horde, &mut exact, &mut chunks, &mut sensors)?;
+        for single in [false, true] {
+            if single && !opts.one_thread_too {
+                break;
             }
-        }
-        if opts.one_thread_too {
-            horde.set_single_threaded(true);
+            let (times, chunks, floors) = if single {
+                (&mut times_one, &mut chunks_one, &mut floors_one)
+            } else {
+                (&mut times, &mut chunks, &mut floors)
+            };
+            horde.set_single_threaded(single);
             for _ in 0..b {
-                timed(&mut horde, &mut exact, &mut times_one, sensors.step())?;
+                timed(&mut horde, &mut exact, times, sensors.step())?;
             }
             if opts.recorded {
                 for _ in 0..c {
-                    chunk(&mut horde, &mut exact, &mut chunks_one, &mut sensors)?;
+                    chunk(&mut horde, &mut exact, chunks, &mut sensors)?;
                 }
             }
-            horde.set_single_threaded(false);
-            floors_one.extend((0..b).map(|_| floor.pass(false)));
+            floors.extend((0..b).map(|_| floor.pass(!single)));
         }
+        horde.set_single_threaded(false);
     }
     let floor_bytes = floor.buf.len() * 4;
     drop(floor);

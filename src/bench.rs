@@ -44,11 +44,11 @@ pub struct BenchOptions {
     pub method: TraceMethod,
     /// The values the weights are held as (16-bit stores are emulated, for their error).
     pub store: WeightStore,
-    /// Also times the same horde's step kept on one thread, interleaved with
-    /// the others block by block (the sweep's speedup and one-thread bound).
+    /// Also times the same horde's step kept on one thread, alternating with
+    /// the others in rounds of 20 ms (the sweep's speedup and one-thread bound).
     pub one_thread_too: bool,
     /// Also times the same stream learned as a recording
-    /// ([`Horde::step_recorded`]), in blocks between the others.
+    /// ([`Horde::step_recorded`]), after the steps of each block.
     pub recorded: bool,
     /// Steps an exact f32 twin beside an approximate horde (a truncating
     /// method or a 16-bit store), untimed, for its error; off in the sweep,
@@ -146,12 +146,12 @@ pub struct BenchReport {
     /// For a truncating method or a 16-bit store, its predictions against the
     /// exact f32 horde's on the same stream (an exact twin run beside it, untimed).
     pub error_vs_exact: Option<ErrorVsExact>,
-    /// The same horde's step kept on one thread, timed in blocks between the
+    /// The same horde's step kept on one thread, timed in rounds between the
     /// others (with `one_thread_too`).
     pub one_thread: Option<OneThread>,
     /// The same stream learned as a recording, in chunks of
-    /// [`crate::horde::CHUNK_STEPS`], timed in blocks between the
-    /// others (with `recorded`).
+    /// [`crate::horde::CHUNK_STEPS`], timed after the steps of each block
+    /// (with `recorded`).
     pub recorded: Option<RecordedSteps>,
 }
 
@@ -351,34 +351,44 @@ pub fn run(opts: &BenchOptions) -> Result<BenchReport> {
     let (mut times, mut times_one) = (Vec::new(), Vec::new());
     let (mut floors, mut floors_one) = (Vec::new(), Vec::new());
     let (mut chunks, mut chunks_one) = (Vec::new(), Vec::new());
-    // Each way of stepping takes its block of steps, then its chunks, then
-    // its floor passes: every block of steps follows floor passes (which
-    // push the horde's columns out of the caches) and every block of chunks
-    // follows steps, on all threads as on one.
+    // Within a block, the ways of stepping (all threads, and one) alternate
+    // in rounds of about ROUND_SECS of steps, then of chunks, which touch
+    // the same columns and keep them warm, so that a drift of the machine's
+    // speed meets both alike; then each way's floor passes. The way that
+    // comes first after floor passes (whose columns are cold) alternates
+    // from block to block.
+    let round = if estimate > 0.0 {
+        ((ROUND_SECS / estimate) as usize).clamp(1, block)
+    } else {
+        1
+    };
+    let mut blocks = 0;
     while times.len() < opts.steps {
         let b = block.min(opts.steps - times.len());
         let c = b.div_ceil(CHUNK_STEPS);
-        for single in [false, true] {
-            if single && !opts.one_thread_too {
-                break;
-            }
-            let (times, chunks, floors) = if single {
-                (&mut times_one, &mut chunks_one, &mut floors_one)
-            } else {
-                (&mut times, &mut chunks, &mut floors)
-            };
+        let ways: &[bool] = match (opts.one_thread_too, blocks % 2) {
+            (false, _) => &[false],
+            (true, 0) => &[false, true],
+            (true, _) => &[true, false],
+        };
+        blocks += 1;
+        alternate(b, round, ways, |single| {
             horde.set_single_threaded(single);
-            for _ in 0..b {
-                timed(&mut horde, &mut exact, times, sensors.step())?;
-            }
-            if opts.recorded {
-                for _ in 0..c {
-                    chunk(&mut horde, &mut exact, chunks, &mut sensors)?;
-                }
-            }
-            floors.extend((0..b).map(|_| floor.pass(!single)));
+            let times = if single { &mut times_one } else { &mut times };
+            timed(&mut horde, &mut exact, times, sensors.step())
+        })?;
+        if opts.recorded {
+            alternate(c, round.div_ceil(CHUNK_STEPS), ways, |single| {
+                horde.set_single_threaded(single);
+                let chunks = if single { &mut chunks_one } else { &mut chunks };
+                chunk(&mut horde, &mut exact, chunks, &mut sensors)
+            })?;
         }
         horde.set_single_threaded(false);
+        for &single in ways {
+            let floors = if single { &mut floors_one } else { &mut floors };
+            floors.extend((0..b).map(|_| floor.pass(!single)));
+        }
     }
     let floor_bytes = floor.buf.len() * 4;
     drop(floor);
@@ -516,6 +526,26 @@ fn baseline(opts: &BenchOptions) -> Result<f64> {
     Ok(opts.baseline_steps as f64 / t.elapsed().as_secs_f64())
 }
 
+/// Takes `n` turns of each of `ways`, `per_round` of one in a row before the next's.
+fn alternate(
+    n: usize,
+    per_round: usize,
+    ways: &[bool],
+    mut turn: impl FnMut(bool) -> Result<()>,
+) -> Result<()> {
+    let mut done = 0;
+    while done < n {
+        let k = per_round.max(1).min(n - done);
+        for &way in ways {
+            for _ in 0..k {
+                turn(way)?;
+            }
+        }
+        done += k;
+    }
+    Ok(())
+}
+
 /// Largest buffer the floor's passes stream through: far beyond any cache,
 /// so that each pass reads from memory as a large horde's step does.
 const FLOOR_BUFFER_MAX: usize = 1 << 30;
@@ -526,6 +556,10 @@ const FLOOR_BUFFER_MAX: usize = 1 << 30;
 /// horde's columns out of the caches) are few among the block's (at 6,156
 /// demons on 2 threads, blocks of 20 ms cost a quarter of the steps/s).
 const BLOCK_SECS: f64 = 0.25;
+
+/// Seconds of steps on one way of stepping before the other takes its turn
+/// within a block: short beside the machine's drifts.
+const ROUND_SECS: f64 = 0.02;
 
 /// The memory floor, timed: each pass reads and writes back `touched` bytes
 /// (a step's active weights), a new stretch of a larger buffer each time.
@@ -817,7 +851,7 @@ pub struct Sweep {
 pub const SWEEP_DEMONS: [usize; 5] = [1_000, 10_000, 100_000, 400_000, 1_000_000];
 
 /// The bench over 1,000 to 1,000,000 demons (those whose weights fit), each
-/// horde's step on all threads and on one interleaved block by block.
+/// horde's step on all threads and on one alternating in rounds.
 pub fn sweep(opts: &BenchOptions) -> Result<Sweep> {
     let per_demon =
         (crate::features::FeatureMap::len(&workload::tile_coder()) * opts.store.bytes()) as u64;
@@ -1011,6 +1045,24 @@ pub fn sweep_table(sweep: &Sweep) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_ways_of_stepping_alternate_in_rounds_and_each_takes_every_turn() {
+        let mut turns = String::new();
+        alternate(7, 3, &[false, true], |single| {
+            turns.push(if single { '1' } else { 'a' });
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(turns, "aaa111aaa111a1");
+        turns.clear();
+        alternate(2, 0, &[true], |_| {
+            turns.push('1');
+            Ok(())
+        })
+        .unwrap();
+        assert_eq!(turns, "11");
+    }
 
     fn f16_bench(twin: bool) -> BenchReport {
         run(&BenchOptions {

@@ -399,13 +399,13 @@ pub struct BenchArgs {
     /// --store, held so, without the f32 twin).
     #[arg(long)]
     pub sweep: bool,
-    /// Also time the same horde's step kept on one thread, in blocks between
-    /// the others' (the speedup and one thread's bound ratio from one run).
+    /// Also time the same horde's step kept on one thread, alternating with
+    /// the others in rounds of 20 ms (the speedup and one thread's bound ratio from one run).
     #[arg(long)]
     pub one_thread_too: bool,
     /// Also time the same stream learned as a recording (`Horde::step_recorded`:
-    /// chunks of steps, each block taking a chunk's steps in a row), in blocks
-    /// between the others'.
+    /// chunks of steps, each block taking a chunk's steps in a row), after the
+    /// steps of each block of the others.
     #[arg(long)]
     pub recorded: bool,
 }

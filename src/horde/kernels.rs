@@ -79,8 +79,19 @@ fn mark<T>(
     }
 }
 
-/// Asks for column `j`'s cache lines ahead of use: the columns of a step are
-/// scattered, so the hardware prefetcher cannot guess the next one.
+/// Cache lines at the head of a column [`prefetch_column`] asks for.
+///
+/// The columns of a step are scattered, so the hardware's prefetchers
+/// cannot guess where the next one begins; within a column they follow the
+/// stream once it has begun. Asking for a long column's every line ahead
+/// cost more than it saved: on nexting, in one process, alternating, heads
+/// of 16 lines (1 KiB of f32 weights) took 12% less time a step than whole
+/// columns at 100,000 demons on two threads (144 lines each), 8% at 10,000
+/// on one and 6.5% at 400,000 on two; no prefetch at all took 12% more at
+/// 1,000 demons (11-line columns, asked for whole either way).
+const PREFETCH_LINES: usize = 16;
+
+/// Asks for the first [`PREFETCH_LINES`] cache lines of column `j` ahead of use.
 #[inline(always)]
 pub(crate) fn prefetch_column<T>(w: &[T], len: usize, j: u32) {
     #[cfg(target_arch = "x86_64")]
@@ -89,8 +100,9 @@ pub(crate) fn prefetch_column<T>(w: &[T], len: usize, j: u32) {
         if start + len <= w.len() {
             let p = w[start..].as_ptr();
             let line = 64 / std::mem::size_of::<T>().max(1);
+            let head = len.min(PREFETCH_LINES * line);
             let mut k = 0;
-            while k < len {
+            while k < head {
                 // SAFETY: prefetching is a hint with no memory access of its own;
                 // the address lies inside `w`.
                 unsafe {

@@ -78,8 +78,10 @@ impl HordeBuilder {
     }
 
     /// The most demons a block holds; a group is split into blocks of
-    /// lengths within one of each other (default: sized by the feature map
-    /// so that a block's active columns stay in the last-level cache). The
+    /// lengths within one of each other (default: sized by the feature map,
+    /// column runs of about 32 KiB for groups stepped through runs and
+    /// otherwise so that a block's active columns stay in the last-level
+    /// cache). The
     /// f32 store's results do not depend on it (a 16-bit store's rounding is
     /// seeded per block); a checkpoint loads only into a horde with the same
     /// blocks.
@@ -119,10 +121,14 @@ impl HordeBuilder {
             return Err(Error::invalid("feature map: column_order", why));
         }
         let (n, max_active) = (stream.map.len(), stream.map.max_active().max(1));
-        // Demons per block, for a group's weights of `bytes` each.
+        // Demons per block, for a group's weights of `bytes` each, stepped through runs or not.
         let block_demons = self.block_demons;
-        let most_per_block =
-            move |bytes: usize| block_demons.unwrap_or_else(|| block_len(n, max_active, bytes));
+        let most_per_block = move |bytes: usize, runs: bool| {
+            block_demons.unwrap_or_else(|| match runs {
+                true => run_block_len(n, bytes),
+                false => block_len(n, max_active, bytes),
+            })
+        };
         let mut slots = vec![Slot::Custom(0); self.count];
         let mut names = vec![String::new(); self.count];
         let custom_ids: Vec<usize> = self.custom.iter().map(|(id, _)| *id).collect();
@@ -306,7 +312,8 @@ impl Horde {
 }
 
 /// Demons per block for `features` columns of weights of `bytes` each, with
-/// at most `max_active` active: about a million active weights a block
+/// at most `max_active` active, for a group that steps in two passes (one
+/// stepped through runs takes [`run_block_len`]): about a million active weights a block
 /// (4 MiB of f32 columns, 2 MiB of f16), each column's run (bytes * len)
 /// long enough for the memory system to stream it; a block of a megabyte
 /// or more is then sized to fill whole 2 MiB pages (see
@@ -334,6 +341,35 @@ pub(crate) fn block_len(features: usize, max_active: usize, bytes: usize) -> usi
     (((pages * per_page) as usize) / 16 * 16).clamp(16, most)
 }
 
+/// Demons per block for a group whose step goes through runs
+/// ([`super::runs`]), over `features` columns of weights of `bytes` each:
+/// column runs of about 32 KiB, filling whole 2 MiB pages as [`block_len`]'s do.
+/// Such a step touches only the columns that change, not every active
+/// one, so its block need not keep its active columns in the last-level
+/// cache; longer runs stream better and fewer blocks cost less. On
+/// nexting (one process, alternating), blocks of 8,208 demons took 15% less
+/// time a step than blocks of 2,288 at 100,000 and 200,000 demons on one
+/// thread and on two, 12% less on two at 300,000 and 60,000, and 5% at
+/// 40,000, whose six groups are then one block each (on one thread 17%); blocks of
+/// 16,672 were no faster on one thread and slower on two.
+pub(crate) fn run_block_len(features: usize, bytes: usize) -> usize {
+    let len = (32 << 10) / bytes.max(1);
+    let per_page = (2 << 20) as f64 / (bytes * features).max(1) as f64;
+    // Rounded to whole pages where a block spans eight or more (the run
+    // then within a sixteenth of 32 KiB).
+    if per_page > len as f64 / 8.0 {
+        return len;
+    }
+    let pages = (len as f64 / per_page).round();
+    ((pages * per_page) as usize) / 16 * 16
+}
+
+/// Whether a group's step goes through runs: an accumulating TD trace on
+/// f32 weights (see [`super::runs`]; cuts and flushes aside).
+fn steps_through_runs(store: WeightStore, learner: Learner) -> bool {
+    store == WeightStore::F32 && learner == Learner::Td(Trace::Accumulating)
+}
+
 /// Sorts `specs` (the demons `ids`, in order) into groups of demons whose
 /// traces are identical, with weights over `features` columns in blocks of
 /// at most `most_per_block` of their bytes per weight (see [`balanced`]);
@@ -345,7 +381,7 @@ fn group(
     method: TraceMethod,
     store: WeightStore,
     features: usize,
-    most_per_block: impl Fn(usize) -> usize,
+    most_per_block: impl Fn(usize, bool) -> usize,
     slots: &mut [Slot],
     names: &mut [String],
 ) -> Vec<Group> {
@@ -381,7 +417,11 @@ fn group(
         .zip(members)
         .enumerate()
         .map(|(g, (key, m))| {
-            let lens = balanced(m.len(), most_per_block(weight_bytes(store, key.learner)));
+            let bytes = weight_bytes(store, key.learner);
+            let lens = balanced(
+                m.len(),
+                most_per_block(bytes, steps_through_runs(store, key.learner)),
+            );
             let mut at = 0;
             for (block, &len) in lens.iter().enumerate() {
                 for (slot, member) in m[at..at + len].iter().enumerate() {
@@ -476,9 +516,9 @@ fn monitor(
 
 #[cfg(test)]
 mod tests {
-    use super::{balanced, block_len};
+    use super::{balanced, block_len, run_block_len, steps_through_runs};
     use crate::horde::{Horde, WeightStore};
-    use crate::learn::{Answer, Learner, StepSize};
+    use crate::learn::{Answer, Learner, StepSize, Trace};
 
     #[test]
     fn the_memory_check_counts_what_each_store_holds() {
@@ -528,6 +568,45 @@ mod tests {
         assert_eq!(block_len(100, 10, 4), 4096);
         assert_eq!(block_len(100, 10, 2), 8192);
         assert_eq!(block_len(10, 100_000, 4), 16);
+    }
+
+    #[test]
+    fn blocks_stepped_through_runs_hold_column_runs_of_about_32_kib_on_whole_pages() {
+        const HUGE: usize = 2 << 20;
+        // Nexting and the arm preset span many pages a block: whole ones;
+        // 100 features span two: left at 32 KiB.
+        for (features, expected, whole_pages) in [
+            (5_929, 8_208, true),
+            (641, 8_176, true),
+            (100, 8_192, false),
+        ] {
+            let len = run_block_len(features, 4);
+            assert_eq!(len, expected);
+            assert_eq!(len % 16, 0);
+            let run = 4 * len;
+            assert!((31 << 10..=33 << 10).contains(&run), "a run of {run} bytes");
+            let size = 4 * features * len;
+            let pages = size.div_ceil(HUGE) * HUGE;
+            assert_eq!(
+                size as f64 >= 0.99 * pages as f64,
+                whole_pages,
+                "{size} of {pages}"
+            );
+        }
+        assert!(steps_through_runs(
+            WeightStore::F32,
+            Learner::Td(Trace::Accumulating)
+        ));
+        assert!(!steps_through_runs(
+            WeightStore::F16,
+            Learner::Td(Trace::Accumulating)
+        ));
+        assert!(!steps_through_runs(
+            WeightStore::F32,
+            Learner::Td(Trace::Replacing)
+        ));
+        assert!(!steps_through_runs(WeightStore::F32, Learner::TrueOnline));
+        assert!(!steps_through_runs(WeightStore::F32, Learner::Gtd));
     }
 
     #[test]

@@ -81,10 +81,9 @@ impl HordeBuilder {
     /// lengths within one of each other (default: sized by the feature map,
     /// column runs of about 32 KiB for groups stepped through runs and
     /// otherwise so that a block's active columns stay in the last-level
-    /// cache). The
-    /// f32 store's results do not depend on it (a 16-bit store's rounding is
-    /// seeded per block); a checkpoint loads only into a horde with the same
-    /// blocks.
+    /// cache). The f32 store's results do not depend on it (a 16-bit
+    /// store's rounding is seeded per block); a checkpoint loads only into a
+    /// horde with the same blocks.
     pub fn block_demons(mut self, n: usize) -> Self {
         self.block_demons = Some(n);
         self
@@ -317,15 +316,8 @@ impl Horde {
 /// (4 MiB of f32 columns, 2 MiB of f16), each column's run (bytes * len)
 /// long enough for the memory system to stream it; a block of a megabyte
 /// or more is then sized to fill whole 2 MiB pages (see
-/// [`Columns`](super::Columns)), a multiple of 16 demons. A step through
-/// runs ([`super::runs`]) touches only the columns that change, and a
-/// block's cost beside them (its marks over x and its per-demon sums) is
-/// per block: on nexting at 100,000 demons, blocks of 2,272 f32 demons took
-/// 12% less per step than blocks of 1,136 on one thread and 15% less on
-/// two (4,544: 6% less again on one thread, but 7% more at 10,000 demons
-/// on two, whose blocks then no longer split evenly), interleaved in one
-/// process. The two passes of the f16 store read and write every active
-/// column: their 2 MiB stay in the last-level cache between the passes
+/// [`Columns`](super::Columns)), a multiple of 16 demons. The two passes
+/// of the f16 store read and write every active column: their 2 MiB stay in the last-level cache between the passes
 /// (blocks of half as many active bytes, within a core's L2, took 6 to 22%
 /// longer, their short runs streaming worse).
 pub(crate) fn block_len(features: usize, max_active: usize, bytes: usize) -> usize {
@@ -336,9 +328,15 @@ pub(crate) fn block_len(features: usize, max_active: usize, bytes: usize) -> usi
     if size(len) < 1 << 20 {
         return (len / 16 * 16).max(16);
     }
-    let per_page = (2 << 20) as f64 / size(1) as f64;
+    on_whole_pages(len, size(1)).clamp(16, most)
+}
+
+/// The demon count nearest `len` whose weights, `demon_bytes` a demon,
+/// fill whole 2 MiB pages (one at least), a multiple of 16.
+fn on_whole_pages(len: usize, demon_bytes: usize) -> usize {
+    let per_page = (2 << 20) as f64 / demon_bytes.max(1) as f64;
     let pages = (len as f64 / per_page).round().max(1.0);
-    (((pages * per_page) as usize) / 16 * 16).clamp(16, most)
+    ((pages * per_page) as usize) / 16 * 16
 }
 
 /// Demons per block for a group whose step goes through runs
@@ -352,16 +350,14 @@ pub(crate) fn block_len(features: usize, max_active: usize, bytes: usize) -> usi
 /// thread and on two, 12% less on two at 300,000 and 60,000, and 5% at
 /// 40,000, whose six groups are then one block each (on one thread 17%); blocks of
 /// 16,672 were no faster on one thread and slower on two.
-pub(crate) fn run_block_len(features: usize, bytes: usize) -> usize {
+fn run_block_len(features: usize, bytes: usize) -> usize {
     let len = (32 << 10) / bytes.max(1);
-    let per_page = (2 << 20) as f64 / (bytes * features).max(1) as f64;
     // Rounded to whole pages where a block spans eight or more (the run
     // then within a sixteenth of 32 KiB).
-    if per_page > len as f64 / 8.0 {
+    if len * bytes * features < 8 * (2 << 20) {
         return len;
     }
-    let pages = (len as f64 / per_page).round();
-    ((pages * per_page) as usize) / 16 * 16
+    on_whole_pages(len, bytes * features)
 }
 
 /// Whether a group's step goes through runs: an accumulating TD trace on
